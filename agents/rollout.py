@@ -1,0 +1,94 @@
+"""Whole episodes of JAX policies inside one jitted program, batched and sharded over local devices."""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from agents.heuristic import heuristic_policy
+from agents.oracle import oracle_policy
+from agents.random_agent import random_policy
+from jaxworld import batch, dynamics, episodes
+from jaxworld import types as T
+
+Policy = Callable[[jax.Array, T.State, T.Params], T.Action]
+
+POLICIES: dict[str, Policy] = {
+    "heuristic": heuristic_policy,
+    "oracle": oracle_policy,
+    "random": random_policy,
+}
+
+
+def get_policy(name: str) -> Policy:
+    if name not in POLICIES:
+        raise ValueError(f"unknown JAX agent {name!r}; allowed: {', '.join(POLICIES)}")
+    return POLICIES[name]
+
+
+def team_policy(names: tuple[str, ...]) -> Policy:
+    """Agent i follows policy names[i % len(names)] (e.g. ('heuristic', 'random'))."""
+    policies = [get_policy(n) for n in names]
+
+    def policy(key, state, params):
+        acts = [p(key, state, params) for p in policies]
+        if len(acts) == 1:
+            return acts[0]
+        pick = jnp.arange(params.num_agents) % len(acts)
+        return jax.tree.map(
+            lambda *xs: jnp.choose(pick.reshape(pick.shape + (1,) * (xs[0].ndim - 1)), xs, mode="clip"), *acts
+        )
+
+    return policy
+
+
+def with_oracle_seats(params: T.Params, agents: tuple[str, ...]) -> T.Params:
+    """Give the agents played by the oracle full observability."""
+    seats = tuple(i for i in range(params.num_agents) if agents[i % len(agents)] == "oracle")
+    return params.replace(omniscient=seats)
+
+
+def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
+    """One episode to its end: frame by frame, deciding agents get the policy's action."""
+    state = dynamics.reset(spec, params)
+    key = jax.random.key(0)
+
+    def body(s):
+        act = policy(key, s, params)
+        s = dynamics.apply_actions(s, act, dynamics.needs_decision(s), params)
+        return dynamics.frame_step(s, params)
+
+    return jax.lax.while_loop(lambda s: ~s.done, body, state)
+
+
+@functools.partial(jax.jit, static_argnames=("agents", "params"))
+def _run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params):
+    policy = team_policy(agents)
+    final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+    return final, jax.vmap(dynamics.metrics)(final)
+
+
+def run(ids: list[str], agents: tuple[str, ...] = ("heuristic",), params: T.Params = T.Params(),
+        batch_size: int = 1024, shard: bool = True):
+    """Run the episodes `ids` with JAX agents; returns per-episode metrics as numpy arrays.
+
+    Episodes run in batches of `batch_size`, sharded over all local devices when `shard`.
+    """
+    agents = tuple(agents)
+    for name in agents:
+        get_policy(name)
+    params = with_oracle_seats(params, agents)
+    out: dict[str, list[np.ndarray]] = {}
+    for lo in range(0, len(ids), batch_size):
+        chunk = ids[lo : lo + batch_size]
+        specs, n = batch.pad_to_devices(episodes.specs(chunk)) if shard else (episodes.specs(chunk), len(chunk))
+        if shard:
+            specs = batch.shard(specs)
+        _, m = _run_batch(specs, agents, params)
+        for k, v in m.items():
+            out.setdefault(k, []).append(np.asarray(v)[:n])
+    return {k: np.concatenate(v) for k, v in out.items()}

@@ -1,0 +1,145 @@
+"""Frame dynamics and the public functional API: reset, step, step_until_decision, metrics.
+
+All functions act on one episode; `jax.vmap` them (or use :mod:`jaxworld.batch`) for batches.
+
+Simultaneity: all agents act in the same frame, one after the other in an order that rotates with the
+frame number: agent `(k + frame) % N` goes k-th. So when two agents reach for the same object in one frame,
+the lower index wins on even frames and the higher on odd frames (for two agents). The rule depends only on
+the frame, never on the batch position.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxworld import generator, messages, observation, skills
+from jaxworld import types as T
+
+
+def reset(spec: T.EpisodeSpec, params: T.Params) -> T.State:
+    """Initial state of the episode `spec`, after the agents' first look around."""
+    state = generator.generate(spec, params)
+    return observation.observe(state, jnp.zeros(params.num_agents, bool), params)
+
+
+def sample_train_spec(key: jax.Array) -> T.EpisodeSpec:
+    """A random episode of the procedural `train` split (used for auto-reset)."""
+    k = jax.random.split(key, 5)
+    families = jnp.asarray(generator.TRAIN_FAMILIES)
+    return T.EpisodeSpec(
+        family=families[jax.random.randint(k[0], (), 0, len(families))],
+        floorplan=jax.random.randint(k[1], (), 0, 2**30),
+        layout=jax.random.randint(k[2], (), 0, 2**30),
+        containers=jax.random.randint(k[3], (), 0, 2),
+        task=jax.random.randint(k[4], (), 0, 2),
+    )
+
+
+def needs_decision(state: T.State) -> jax.Array:
+    """bool[A]: agents whose skill has ended (and whose last primitive is over) in a live episode."""
+    return (state.skill == T.Skill.NONE) & (state.busy == 0) & ~state.done
+
+
+def delivered_targets(state: T.State) -> jax.Array:
+    return jnp.sum(state.obj_delivered & ~state.obj_is_container).astype(jnp.int32)
+
+
+def no_op(params: T.Params) -> T.Action:
+    """An action that changes nothing (for agents that are not deciding)."""
+    A = params.num_agents
+    z = jnp.zeros(A, jnp.int32)
+    return T.Action(z, z, z, jnp.zeros((A, params.message_len), jnp.uint8), z)
+
+
+def apply_actions(state: T.State, action: T.Action, mask: jax.Array, params: T.Params) -> T.State:
+    """Start the commanded skills of the agents in `mask` (others keep what they do).
+
+    An unknown skill code (NONE included) becomes a skill that fails at once with Outcome.INVALID.
+    """
+    code = action.skill.astype(jnp.int32)
+    code = jnp.where((code >= 1) & (code < T.NUM_SKILLS), code, skills.INVALID_SKILL)
+    m = mask & ~state.done
+    args = jnp.stack([action.arg0, action.arg1], -1).astype(jnp.int32)
+    length = jnp.clip(action.msg_len.astype(jnp.int32), 0, params.message_len)
+    return state._replace(
+        skill=jnp.where(m, code, state.skill),
+        skill_arg=jnp.where(m[:, None], args, state.skill_arg),
+        skill_start=jnp.where(m, state.frame, state.skill_start),
+        outcome=jnp.where(m, T.Outcome.RUNNING, state.outcome),
+        pending_msg=jnp.where(m[:, None], action.msg.astype(jnp.uint8), state.pending_msg),
+        pending_len=jnp.where(m, length, state.pending_len),
+        decisions=state.decisions + m.astype(jnp.int32),
+    )
+
+
+def frame_step(state: T.State, params: T.Params) -> T.State:
+    """Advance one live episode by one frame (a finished one is returned unchanged)."""
+    reveal = (state.skill == T.Skill.EXPLORE) & (state.busy == 0)
+
+    def agent_turn(k, s):
+        return skills.run_skill(s, (k + s.frame) % params.num_agents, params)
+
+    stepped = jax.lax.fori_loop(0, params.num_agents, agent_turn, state)
+    stepped = observation.observe(stepped, reveal, params)
+    frame = stepped.frame + 1
+    done = (delivered_targets(stepped) >= T.NUM_TARGETS) | (frame >= params.max_frames)
+    stepped = stepped._replace(frame=frame, done=done)
+    return jax.tree.map(lambda new, old: jnp.where(state.done, old, new), stepped, state)
+
+
+def step(key: jax.Array, state: T.State, action: T.Action, params: T.Params):
+    """One frame: start the actions of the agents that need a decision, then advance.
+
+    Returns (state, reward, done) with reward = targets delivered in this frame. With
+    `params.auto_reset`, a finished episode is replaced by a fresh `train` episode drawn from `key`
+    (the returned `done` still reports the finish).
+    """
+    before = delivered_targets(state)
+    state = apply_actions(state, action, needs_decision(state), params)
+    state = frame_step(state, params)
+    reward = (delivered_targets(state) - before).astype(jnp.float32)
+    done = state.done
+    if params.auto_reset:
+        fresh = reset(sample_train_spec(key), params)
+        state = jax.tree.map(lambda f, s: jnp.where(done, f, s), fresh, state)
+    return state, reward, done
+
+
+def step_until_decision(state: T.State, action: T.Action, params: T.Params) -> T.State:
+    """Start the actions of the deciding agents, then advance until some agent must decide again or
+    the episode ends. Under vmap, episodes that already wait for a decision do not advance."""
+    state = apply_actions(state, action, needs_decision(state), params)
+
+    def waiting(s):
+        return ~s.done & ~jnp.any(needs_decision(s))
+
+    return jax.lax.while_loop(waiting, lambda s: frame_step(s, params), state)
+
+
+def metrics(state: T.State) -> dict[str, jax.Array]:
+    """Per-episode metrics (vmap-able): transport rate, success, frames, decisions, messages, invalid."""
+    delivered = delivered_targets(state)
+    return {
+        "transport_rate": delivered.astype(jnp.float32) / T.NUM_TARGETS,
+        "success": delivered >= T.NUM_TARGETS,
+        "delivered": delivered,
+        "frames": state.frame,
+        "decisions": jnp.sum(state.decisions),
+        "messages": jnp.sum(state.messages_sent),
+        "invalid_actions": jnp.sum(state.invalid_actions),
+    }
+
+
+def make_action(params: T.Params, skill, arg0=0, arg1=0, text: str | None = None, agent_count=None):
+    """Host-side helper: the same command for every agent (handy in tests and examples)."""
+    A = params.num_agents if agent_count is None else agent_count
+    msg = np.zeros((A, params.message_len), np.uint8)
+    length = np.zeros(A, np.int32)
+    if text is not None:
+        enc = messages.encode(text, params.message_len)
+        msg[:] = enc.data
+        length[:] = enc.length
+    full = lambda v: jnp.full(A, int(v), jnp.int32)  # noqa: E731
+    return T.Action(full(skill), full(arg0), full(arg1), jnp.asarray(msg), jnp.asarray(length))
