@@ -68,6 +68,7 @@ def apply_actions(state: T.State, action: T.Action, mask: jax.Array, params: T.P
         skill_arg=jnp.where(m[:, None], args, state.skill_arg),
         skill_start=jnp.where(m, state.frame, state.skill_start),
         outcome=jnp.where(m, T.Outcome.RUNNING, state.outcome),
+        new_seen=state.new_seen & ~m,
         pending_msg=jnp.where(m[:, None], action.msg.astype(jnp.uint8), state.pending_msg),
         pending_len=jnp.where(m, length, state.pending_len),
         decisions=state.decisions + m.astype(jnp.int32),

@@ -70,7 +70,8 @@ def observe(state: T.State, reveal: jax.Array, params: T.Params) -> T.State:
             _in_view(here, my_room, state.agent_pos, state.agent_room, reveal[a], r) | omniscient[a]
         ) & (agents != a)
         return dict(
-            new_seen=jnp.any(new & (carrier != a)),
+            # Sticky until the agent's next skill starts: moves take several frames.
+            new_seen=state.new_seen[a] | jnp.any(new & (carrier != a)),
             mem_known=state.mem_known[a] | visible,
             mem_pos=jnp.where(visible[:, None], pos, state.mem_pos[a]),
             mem_room=jnp.where(visible, room, state.mem_room[a]),

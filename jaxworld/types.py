@@ -138,11 +138,11 @@ class Params:
 
     num_agents: int = 2
     max_frames: int = 3000
-    move_frames: int = 4
+    move_frames: int = 12
     grasp_frames: int = 10
     put_frames: int = 10
     drop_frames: int = 10
-    explore_frames: int = 60
+    explore_frames: int = 340
     message_frames: int = 10
     message_bytes_per_frame: int = 4
     wait_frames: int = 20
@@ -241,7 +241,7 @@ class State(NamedTuple):
     skill_start: jax.Array  # int32[A] frame the current/last skill started
     busy: jax.Array  # int32[A] frames left of the current primitive
     outcome: jax.Array  # int32[A] outcome of the last skill (RUNNING while running)
-    new_seen: jax.Array  # bool[A] a new object came into view this frame
+    new_seen: jax.Array  # bool[A] a new object came into view since the current skill started
     pending_msg: jax.Array  # uint8[A, L] text of a send-message skill
     pending_len: jax.Array  # int32[A]
     # per-agent memory

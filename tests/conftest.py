@@ -1,0 +1,47 @@
+"""Shared fixtures. Two host CPU devices, so that sharding is exercised by every batched test."""
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+import functools  # noqa: E402
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+from jaxworld import dynamics, episodes  # noqa: E402
+from jaxworld import types as T  # noqa: E402
+
+PARAMS = T.Params()
+
+
+@pytest.fixture(scope="session")
+def params():
+    return PARAMS
+
+
+@functools.lru_cache(maxsize=None)
+def jitted(params: T.Params = PARAMS):
+    """Compiled single-episode functions, shared by all tests (compiling is the slow part)."""
+    return {
+        "reset": jax.jit(lambda spec: dynamics.reset(spec, params)),
+        "step_until_decision": jax.jit(lambda s, a: dynamics.step_until_decision(s, a, params)),
+        "frame_step": jax.jit(lambda s: dynamics.frame_step(s, params)),
+        "apply": jax.jit(lambda s, a, m: dynamics.apply_actions(s, a, m, params)),
+    }
+
+
+@pytest.fixture(scope="session")
+def world():
+    return jitted()
+
+
+def one_spec(eid: str):
+    return jax.tree.map(lambda x: x[0], episodes.specs([eid]))
+
+
+@pytest.fixture(scope="session")
+def test_ids():
+    return episodes.split_ids("test", 24)
