@@ -63,7 +63,15 @@ def apply_actions(state: T.State, action: T.Action, mask: jax.Array, params: T.P
     m = mask & ~state.done
     args = jnp.stack([action.arg0, action.arg1], -1).astype(jnp.int32)
     length = jnp.clip(action.msg_len.astype(jnp.int32), 0, params.message_len)
+    agents = jnp.arange(params.num_agents)
+    # Masked-out agents write to an out-of-range slot, which the scatter drops.
+    slot = jnp.where(m, state.hist_count % T.HISTORY_LEN, T.HISTORY_LEN)
     return state._replace(
+        hist_skill=state.hist_skill.at[agents, slot].set(code, mode="drop"),
+        hist_arg=state.hist_arg.at[agents, slot].set(args, mode="drop"),
+        hist_frame=state.hist_frame.at[agents, slot].set(state.frame, mode="drop"),
+        hist_outcome=state.hist_outcome.at[agents, slot].set(T.Outcome.RUNNING, mode="drop"),
+        hist_count=state.hist_count + m.astype(jnp.int32),
         skill=jnp.where(m, code, state.skill),
         skill_arg=jnp.where(m[:, None], args, state.skill_arg),
         skill_start=jnp.where(m, state.frame, state.skill_start),

@@ -181,6 +181,8 @@ def spec_keys(spec: T.EpisodeSpec) -> tuple[jax.Array, jax.Array]:
     base = jax.random.key(T.WORLD_VERSION)
     floor_key = jax.random.fold_in(jax.random.fold_in(base, spec.family), spec.floorplan)
     layout_key = jax.random.fold_in(jax.random.fold_in(floor_key, 1), spec.layout)
+    # Each container setting and task gets its own placement within the same layout seed.
+    layout_key = jax.random.fold_in(layout_key, spec.containers * len(T.TASKS) + spec.task)
     return floor_key, layout_key
 
 
@@ -283,6 +285,11 @@ def generate(spec: T.EpisodeSpec, params: T.Params) -> T.State:
         msg_frame=jnp.full(M, -1, i32),
         msg_count=jnp.zeros((), i32),
         msg_received=jnp.zeros((A, M), bool),
+        hist_skill=jnp.zeros((A, T.HISTORY_LEN), i32),
+        hist_arg=jnp.zeros((A, T.HISTORY_LEN, 2), i32),
+        hist_frame=jnp.full((A, T.HISTORY_LEN), -1, i32),
+        hist_outcome=jnp.zeros((A, T.HISTORY_LEN), i32),
+        hist_count=jnp.zeros(A, i32),
         frame=jnp.zeros((), i32),
         done=jnp.zeros((), bool),
         decisions=jnp.zeros(A, i32),

@@ -23,9 +23,11 @@ def finish(state: T.State, a, outcome, cost: int | jax.Array = 1) -> T.State:
     """End agent a's skill with `outcome`; the frame it ends in plus `cost - 1` more are spent."""
     first = state.frame == state.skill_start[a]
     invalid = first & jnp.isin(outcome, jnp.asarray([int(o) for o in T.INVALID_OUTCOMES]))
+    slot = (state.hist_count[a] - 1) % T.HISTORY_LEN
     return state._replace(
         skill=state.skill.at[a].set(T.Skill.NONE),
         outcome=state.outcome.at[a].set(outcome),
+        hist_outcome=state.hist_outcome.at[a, slot].set(outcome),
         busy=state.busy.at[a].set(jnp.maximum(cost, 1) - 1),
         invalid_actions=state.invalid_actions.at[a].add(invalid.astype(jnp.int32)),
     )

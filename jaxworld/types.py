@@ -23,6 +23,7 @@ NUM_TARGETS = 10
 MAX_CONTAINERS = 5
 NUM_OBJECTS = NUM_TARGETS + MAX_CONTAINERS  # targets first, then containers
 CONTAINER_CAPACITY = 3
+HISTORY_LEN = 10  # previous actions kept per agent for the text observation
 
 ROOM_TYPES = (
     "Livingroom", "Kitchen", "Bedroom", "Office", "Bathroom", "Diningroom", "Storeroom", "Hallway",
@@ -261,6 +262,12 @@ class State(NamedTuple):
     msg_frame: jax.Array  # int32[M]
     msg_count: jax.Array  # int32[] messages sent so far (ring position = count % M)
     msg_received: jax.Array  # bool[A, M]
+    # each agent's last HISTORY_LEN skills (ring buffer; slot = count % HISTORY_LEN)
+    hist_skill: jax.Array  # int32[A, H]
+    hist_arg: jax.Array  # int32[A, H, 2]
+    hist_frame: jax.Array  # int32[A, H] frame the skill started
+    hist_outcome: jax.Array  # int32[A, H]
+    hist_count: jax.Array  # int32[A]
     # counters
     frame: jax.Array  # int32[]
     done: jax.Array  # bool[]

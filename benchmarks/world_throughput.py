@@ -1,0 +1,83 @@
+"""Frames per second of whole heuristic episodes, batched (and sharded over local devices).
+
+    python benchmarks/world_throughput.py --batch 1024 4096 --devices 1 2
+
+Each device count runs in its own process (XLA fixes it at start-up). Prints a table, writes JSON.
+Outputs of every frame stay alive: the final states feed the metrics that are read back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+
+def measure(batch: int, agents: str, repeats: int) -> dict:
+    import jax
+    import numpy as np
+
+    from agents import rollout
+    from jaxworld import batch as batching
+    from jaxworld import episodes
+    from jaxworld import types as T
+
+    params = rollout.with_oracle_seats(T.Params(), (agents,))
+    ids = (episodes.split_ids("train", batch))
+    specs, _ = batching.pad_to_devices(episodes.specs(ids))
+    specs = batching.shard(specs)
+    t0 = time.perf_counter()
+    final, m = rollout._run_batch(specs, (agents,), params)
+    jax.block_until_ready(m)
+    compile_s = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        final, m = rollout._run_batch(specs, (agents,), params)
+        frames = int(np.asarray(m["frames"]).sum())
+        best = min(best, time.perf_counter() - t0)
+    return {
+        "agents": agents, "batch": batch, "devices": jax.device_count(),
+        "episode_frames": frames, "seconds": best, "frames_per_s": frames / best,
+        "episodes_per_s": batch / best, "first_call_s": compile_s,
+        "transport_rate": float(np.asarray(m["transport_rate"]).mean()),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, nargs="+", default=[1024, 4096])
+    ap.add_argument("--devices", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--agents", default="heuristic")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--json", default="benchmarks/results/world_throughput.json")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps([measure(b, args.agents, args.repeats) for b in args.batch]))
+        return
+    rows = []
+    for d in args.devices:
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={d}")
+        cmd = [sys.executable, __file__, "--worker", "--agents", args.agents, "--repeats", str(args.repeats),
+               "--batch", *map(str, args.batch)]
+        out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
+        rows += json.loads(out.strip().splitlines()[-1])
+    print(f"| agents | devices | batch | frames/s | episodes/s | first call (s) | Comp. |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['agents']} | {r['devices']} | {r['batch']} | {r['frames_per_s']:,.0f} | "
+              f"{r['episodes_per_s']:.1f} | {r['first_call_s']:.1f} | {r['transport_rate']:.3f} |")
+    os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
+    with open(args.json, "w") as f:
+        json.dump({"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                   "date": time.strftime("%Y-%m-%d"), "rows": rows}, f, indent=1)
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

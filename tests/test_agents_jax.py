@@ -1,0 +1,67 @@
+"""JAX agents end to end: ordering, batch invariance, sharding, teams and golden trajectories."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from agents import rollout
+from jaxworld import batch, episodes
+from jaxworld import types as T
+
+
+@pytest.fixture(scope="module")
+def tdw24():
+    return episodes.split_ids("tdw24-test")
+
+
+@pytest.fixture(scope="module")
+def results(tdw24):
+    return {name: rollout.run(tdw24, (name,), batch_size=24) for name in ("random", "heuristic", "oracle")}
+
+
+def test_random_below_heuristic_below_oracle(results):
+    rate = {k: float(v["transport_rate"].mean()) for k, v in results.items()}
+    assert rate["random"] < rate["heuristic"] < rate["oracle"]
+    assert rate["oracle"] >= 0.95
+    assert results["heuristic"]["messages"].sum() == 0  # the heuristic never talks
+
+
+def test_results_do_not_depend_on_batch_size_or_sharding(tdw24, results):
+    ids = tdw24[:24]
+    small_unsharded = rollout.run(ids, ("heuristic",), batch_size=10, shard=False)
+    for key, ref in results["heuristic"].items():
+        np.testing.assert_array_equal(small_unsharded[key], ref, err_msg=key)
+
+
+def test_mixed_team(tdw24):
+    m = rollout.run(tdw24[:4], ("heuristic", "random"), batch_size=4)
+    assert m["transport_rate"].shape == (4,)
+    with pytest.raises(ValueError, match="unknown JAX agent 'greedy'; allowed: heuristic, oracle, random"):
+        rollout.run(tdw24[:4], ("greedy",))
+
+
+# Golden trajectories: exact outcomes of fixed episodes. A change here is a change of the world or of
+# the heuristic: bump WORLD_VERSION (jaxworld/types.py) and update these numbers in the same commit.
+GOLDEN = {
+    # episode id: (delivered, frames, decisions, invalid actions)
+    "tw0-f04-p4024377-l0-enough-food": (7, 3000, 40, 0),
+    "tw0-f04-p4024377-l0-enough-stuff": (9, 3000, 37, 0),
+    "tw0-f04-p4024377-l0-rare-food": (4, 3000, 39, 0),
+    "tw0-f04-p4024377-l0-rare-stuff": (8, 3000, 33, 0),
+}
+# sha256 of the final positions, deliveries and memories of all 24 tdw24-test episodes.
+GOLDEN_DIGEST = "19dbf9ba09608a5c9cb2fc925127761dc793d2ca83f834c11f85335024ae602c"
+
+
+def test_golden_heuristic_trajectories(tdw24, results):
+    got = {
+        eid: tuple(int(results["heuristic"][k][i]) for k in ("delivered", "frames", "decisions", "invalid_actions"))
+        for i, eid in enumerate(tdw24[:4])
+    }
+    assert got == GOLDEN, f"golden trajectories changed: {got}"
+    final, _ = rollout._run_batch(batch.shard(episodes.specs(tdw24)), ("heuristic",), T.Params())
+    h = hashlib.sha256()
+    for x in (final.agent_pos, final.obj_delivered, final.mem_known, final.mem_pos, final.room_status, final.frame):
+        h.update(np.ascontiguousarray(np.asarray(x)).tobytes())
+    assert h.hexdigest() == GOLDEN_DIGEST

@@ -1,0 +1,28 @@
+import json
+
+from jaxworld import cli
+
+
+def test_eval_prints_the_table_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert cli.main(["eval", "--split", "tdw24-test", "--episodes", "4", "--batch-size", "4", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| heuristic | Total | 4 |" in text and "Comp." in text
+    data = json.loads(out.read_text())
+    assert len(data["episodes"]) == 4 and data["summary"]["Total"]["transport_rate"]["n"] == 4
+
+
+def test_bad_input_is_a_clear_error(capsys):
+    assert cli.main(["eval", "--agents", "greedy"]) == 2
+    assert "unknown JAX agent 'greedy'" in capsys.readouterr().err
+    assert cli.main(["eval", "--set", "view_radius=-3"]) == 2
+    assert "view_radius must be an integer in [0, 64]" in capsys.readouterr().err
+
+
+def test_show_and_ids(capsys):
+    assert cli.main(["ids", "tdw24-test", "--count", "2"]) == 0
+    ids = capsys.readouterr().out.split()
+    assert len(ids) == 2
+    assert cli.main(["show", ids[0]]) == 0
+    text = capsys.readouterr().out
+    assert "<Bedroom>" in text and "=" in text
