@@ -1,0 +1,293 @@
+"""Gymnasium faces of the world: `jaxworld/Transport-v0` (one episode) and a vector form (a batch in JAX).
+
+An env step is a decision round: the deciding agents' actions start, then the world advances until some
+agent must decide again (the TDW-MAT stepping rule). Observation: for each agent its text (the rendering
+with its menu), the number of menu entries, whether it must decide now, and structured arrays from its
+memory. Action: one menu index per agent (ignored for agents that are not deciding), or, through
+`step_text`, one answer string per agent that goes through `jaxworld.text.parse`.
+"""
+
+from __future__ import annotations
+
+import functools
+import string
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+
+from jaxworld import dynamics, episodes, messages
+from jaxworld import types as T
+from jaxworld.text import host as H
+from jaxworld.text import menu as M
+from jaxworld.text import parse as P
+from jaxworld.text import render as R
+
+MAX_MENU = 32
+MAX_TEXT = 16384
+CHARSET = frozenset(string.printable) - set("\x0b\x0c\r")
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(params: T.Params):
+    return {
+        "reset": jax.jit(lambda spec: dynamics.reset(spec, params)),
+        "sud": jax.jit(lambda s, a: dynamics.step_until_decision(s, a, params)),
+        "reset_batch": jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
+        "sud_batch": jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params))),
+    }
+
+
+def _ascii(text: str) -> str:
+    return "".join(ch if ch in CHARSET else "?" for ch in text)[:MAX_TEXT]
+
+
+def agent_space(params: T.Params) -> spaces.Dict:
+    O, R_ = T.NUM_OBJECTS, T.MAX_ROOMS
+    return spaces.Dict({
+        "text": spaces.Text(max_length=MAX_TEXT, min_length=0, charset="".join(sorted(CHARSET))),
+        "menu_size": spaces.Discrete(MAX_MENU + 1),
+        "decide": spaces.Discrete(2),
+        "known": spaces.MultiBinary(O),
+        "object_state": spaces.Box(0, len(T.MemState) - 1, (O,), np.int32),
+        "object_room": spaces.Box(-1, R_ - 1, (O,), np.int32),
+        "room_status": spaces.Box(0, 2, (R_,), np.int32),
+        "hands": spaces.Box(-1, O - 1, (2,), np.int32),
+        "room": spaces.Box(0, R_ - 1, (), np.int32),
+        "frame": spaces.Box(0, params.max_frames, (), np.int32),
+    })
+
+
+def commands_to_action(commands: list[M.Command | None], params: T.Params) -> T.Action:
+    """Host commands (None = nothing) -> a jax Action for one episode."""
+    A = params.num_agents
+    skill = np.zeros(A, np.int32)
+    args = np.zeros((A, 2), np.int32)
+    msg = np.zeros((A, params.message_len), np.uint8)
+    length = np.zeros(A, np.int32)
+    for a, c in enumerate(commands):
+        if c is None:
+            continue
+        skill[a], args[a] = c.skill, (c.arg0, c.arg1)
+        if c.text:
+            enc = messages.encode(c.text, params.message_len)
+            msg[a], length[a] = enc.data, enc.length
+    return T.Action(jnp.asarray(skill), jnp.asarray(args[:, 0]), jnp.asarray(args[:, 1]), jnp.asarray(msg),
+                    jnp.asarray(length))
+
+
+class TransportEnv(gymnasium.Env):
+    """One episode of the transport world, stepped decision round by decision round."""
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(self, split: str = "train", episode_id: str | None = None, params: T.Params | None = None,
+                 style: str = "full", allow_message: bool = False, render_mode: str | None = None):
+        episodes.check_split(split)
+        if style not in R.STYLES:
+            raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(R.STYLES)}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {self.metadata['render_modes']}")
+        if episode_id is not None:
+            episodes.parse_id(episode_id)
+        self.params = params or T.Params()
+        self.split, self.episode_id, self.style, self.allow_message = split, episode_id, style, allow_message
+        self.render_mode = render_mode
+        self.agents = list(T.AGENT_NAMES[: self.params.num_agents])
+        self.observation_space = spaces.Dict({name: agent_space(self.params) for name in self.agents})
+        self.action_space = spaces.MultiDiscrete([MAX_MENU] * self.params.num_agents)
+        self._fns = _compiled(self.params)
+        self.state = None
+        self.menus: list[list[M.Option]] = []
+
+    # -- helpers
+    def _pick_id(self, options) -> str:
+        if options and options.get("episode_id"):
+            episodes.parse_id(options["episode_id"])
+            return options["episode_id"]
+        if self.episode_id is not None:
+            return self.episode_id
+        size = episodes.split_size(self.split)
+        index = int(self.np_random.integers(size if size else 2**31 - 1))
+        return episodes.split_ids(self.split, 1, start=index)[0]
+
+    def _observe(self):
+        host = H.HostBatch(self.state, self.params, batched=False)
+        ep = host.episode(0)
+        deciding = host.needs_decision()[0]
+        self.menus = [M.build_menu(ep, a, self.allow_message)[:MAX_MENU] for a in range(self.params.num_agents)]
+        obs = {}
+        for a, name in enumerate(self.agents):
+            obs[name] = {
+                "text": _ascii(R.render(ep, a, self.params, self.menus[a], self.style)),
+                "menu_size": len(self.menus[a]),
+                "decide": int(deciding[a]),
+                "known": np.asarray(ep["mem_known"][a], np.int8),
+                "object_state": np.asarray(ep["mem_state"][a], np.int32),
+                "object_room": np.asarray(ep["mem_room"][a], np.int32),
+                "room_status": np.asarray(ep["room_status"][a], np.int32),
+                "hands": np.asarray(ep["hands"][a], np.int32),
+                "room": np.asarray(ep["agent_room"][a], np.int32),
+                "frame": np.asarray(min(ep["frame"], self.params.max_frames), np.int32),
+            }
+        return obs, deciding
+
+    def _info(self, deciding, parse_status=None):
+        m = {k: np.asarray(v).item() for k, v in dynamics.metrics(self.state).items()}
+        info = {"episode_id": self.current_id, "deciding": [bool(d) for d in deciding], **m}
+        if parse_status is not None:
+            info["parse_status"] = parse_status
+        return info
+
+    # -- gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.current_id = self._pick_id(options)
+        spec = jax.tree.map(lambda x: x[0], episodes.specs([self.current_id]))
+        self.state = self._fns["reset"](spec)
+        obs, deciding = self._observe()
+        return obs, self._info(deciding)
+
+    def _advance(self, commands, parse_status=None):
+        before = int(dynamics.delivered_targets(self.state))
+        self.state = self._fns["sud"](self.state, commands_to_action(commands, self.params))
+        obs, deciding = self._observe()
+        delivered = int(dynamics.delivered_targets(self.state))
+        terminated = delivered >= T.NUM_TARGETS
+        truncated = bool(self.state.done) and not terminated
+        return obs, float(delivered - before), terminated, truncated, self._info(deciding, parse_status)
+
+    def step(self, action):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action).reshape(-1)
+        if action.shape != (self.params.num_agents,):
+            raise ValueError(f"action must hold {self.params.num_agents} menu indices, got shape {action.shape}")
+        commands = []
+        for a, index in enumerate(action.tolist()):
+            menu = self.menus[a]
+            # An index past the menu is an invalid action: it costs a frame, like any impossible skill.
+            commands.append(menu[index].command if 0 <= index < len(menu) else M.Command(T.Skill.NONE))
+        return self._advance(commands)
+
+    def step_text(self, answers: dict[str, str]):
+        """Step with one answer string per agent name; unparsable answers become invalid actions."""
+        commands, status = [], {}
+        for a, name in enumerate(self.agents):
+            result = P.parse(self.menus[a], answers.get(name, ""))
+            status[name] = result.status.value
+            commands.append(result.command if result.ok else M.Command(T.Skill.NONE))
+        return self._advance(commands, status)
+
+    def render(self):
+        if self.render_mode == "ansi":
+            from jaxworld.ascii_map import state_text
+
+            return state_text(jax.tree.map(np.asarray, self.state))
+        if self.render_mode == "rgb_array":
+            from jaxworld.viewer import draw_state
+
+            return np.asarray(draw_state(jax.tree.map(np.asarray, self.state), self.params))
+        return None
+
+
+class TransportVectorEnv(gymnasium.vector.VectorEnv):
+    """A batch of episodes kept in JAX: one jitted, vmapped decision round per step.
+
+    Texts are rendered for the deciding agents only (others get ""). Finished episodes restart at the
+    next step with the next episode of the split (gymnasium's next-step autoreset).
+    """
+
+    metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int, split: str = "train", params: T.Params | None = None,
+                 style: str = "full", allow_message: bool = False):
+        episodes.check_split(split)
+        self.num_envs, self.split, self.style, self.allow_message = num_envs, split, style, allow_message
+        self.params = params or T.Params()
+        self.agents = list(T.AGENT_NAMES[: self.params.num_agents])
+        self.single_observation_space = spaces.Dict({n: agent_space(self.params) for n in self.agents})
+        self.single_action_space = spaces.MultiDiscrete([MAX_MENU] * self.params.num_agents)
+        self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
+        self._fns = _compiled(self.params)
+        self._next = 0
+        self.state = None
+
+    def _take_ids(self, n):
+        size = episodes.split_size(self.split)
+        out = []
+        for _ in range(n):
+            index = self._next if size is None else self._next % size
+            out.append(episodes.split_ids(self.split, 1, start=index)[0])
+            self._next += 1
+        return out
+
+    def _observe(self):
+        host = H.HostBatch(self.state, self.params)
+        deciding = host.needs_decision()
+        self.menus = {}
+        texts = {name: [] for name in self.agents}
+        for e in range(self.num_envs):
+            ep = None
+            for a, name in enumerate(self.agents):
+                if deciding[e, a]:
+                    ep = ep or host.episode(e)
+                    menu = M.build_menu(ep, a, self.allow_message)[:MAX_MENU]
+                    self.menus[e, a] = menu
+                    texts[name].append(_ascii(R.render(ep, a, self.params, menu, self.style)))
+                else:
+                    texts[name].append("")
+        a_ = host.arrays
+        obs = {}
+        for a, name in enumerate(self.agents):
+            obs[name] = {
+                "text": tuple(texts[name]),
+                "menu_size": np.array([len(self.menus.get((e, a), [])) for e in range(self.num_envs)]),
+                "decide": deciding[:, a].astype(np.int64),
+                "known": a_["mem_known"][:, a].astype(np.int8),
+                "object_state": a_["mem_state"][:, a],
+                "object_room": a_["mem_room"][:, a],
+                "room_status": a_["room_status"][:, a],
+                "hands": a_["hands"][:, a],
+                "room": a_["agent_room"][:, a],
+                "frame": np.minimum(a_["frame"], self.params.max_frames),
+            }
+        return obs
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self._next = 0 if seed is None else int(seed)
+        self.ids = self._take_ids(self.num_envs)
+        self.state = self._fns["reset_batch"](episodes.specs(self.ids))
+        self._done = np.zeros(self.num_envs, bool)
+        return self._observe(), {"episode_id": list(self.ids)}
+
+    def step(self, actions):
+        actions = np.asarray(actions).reshape(self.num_envs, self.params.num_agents)
+        commands = [
+            [self.menus[e, a][i].command if (e, a) in self.menus and 0 <= i < len(self.menus[e, a]) else None
+             for a, i in enumerate(actions[e].tolist())]
+            for e in range(self.num_envs)
+        ]
+        acts = [commands_to_action(c, self.params) for c in commands]
+        batch_action = jax.tree.map(lambda *xs: jnp.stack(xs), *acts)
+        before = np.asarray(jax.vmap(dynamics.delivered_targets)(self.state))
+        was_done = self._done.copy()
+        self.state = self._fns["sud_batch"](self.state, batch_action)
+        if was_done.any():  # next-step autoreset: these episodes restart and ignore this step's actions
+            fresh_ids = self._take_ids(int(was_done.sum()))
+            fresh = self._fns["reset_batch"](episodes.specs(fresh_ids))
+            rows = jnp.asarray(np.flatnonzero(was_done))
+            self.state = jax.tree.map(lambda s, f: s.at[rows].set(f), self.state, fresh)
+            for r, eid in zip(np.flatnonzero(was_done), fresh_ids):
+                self.ids[r] = eid
+        delivered = np.asarray(jax.vmap(dynamics.delivered_targets)(self.state))
+        done = np.asarray(self.state.done)
+        terminated = (delivered >= T.NUM_TARGETS) & ~was_done
+        truncated = done & ~terminated & ~was_done
+        reward = np.where(was_done, 0.0, delivered - before).astype(np.float32)
+        self._done = done
+        return self._observe(), reward, terminated, truncated, {"episode_id": list(self.ids)}
+
