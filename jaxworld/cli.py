@@ -4,6 +4,8 @@
     jaxworld eval --split tdw24-test --agents heuristic,random --set move_frames=10
     jaxworld ids tdw24-test
     jaxworld show tw0-f04-p0000007-l1-enough-food
+    jaxworld render tw0-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif
+    jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
 """
 
 from __future__ import annotations
@@ -96,6 +98,26 @@ def _cmd_show(args) -> int:
     return 0
 
 
+def _cmd_render(args) -> int:
+    from jaxworld import viewer
+
+    params = parse_overrides(args.set)
+    agents = tuple(a.strip() for a in args.agents.split(",") if a.strip())
+    frames = viewer.record(args.episode_id, agents, params, every=args.every)
+    written = viewer.save(frames, params, gif=args.output, png_dir=args.png, fps=args.fps)
+    print(f"{len(frames)} frames of {args.episode_id} -> {written[0] if written else 'nothing'}"
+          + (f" (+{len(written) - 1} more)" if len(written) > 1 else ""))
+    return 0
+
+
+def _cmd_play(args) -> int:
+    from jaxworld import play
+
+    play.play(args.episode_id, seat=args.seat, partner=args.partner, style=args.style,
+              params=parse_overrides(args.set))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from jaxworld import episodes
 
@@ -122,6 +144,24 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("episode_id")
     show.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     show.set_defaults(func=_cmd_show)
+
+    render = sub.add_parser("render", help="draw an episode as a GIF and/or PNG frames")
+    render.add_argument("episode_id")
+    render.add_argument("--agents", default="heuristic")
+    render.add_argument("-o", "--output", default=None, help="GIF path")
+    render.add_argument("--png", default=None, help="folder for PNG frames")
+    render.add_argument("--every", type=int, default=10, help="frames between pictures")
+    render.add_argument("--fps", type=int, default=10)
+    render.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    render.set_defaults(func=_cmd_render)
+
+    play = sub.add_parser("play", help="play one agent from the terminal")
+    play.add_argument("episode_id")
+    play.add_argument("--seat", type=int, default=0, help="which agent you play (0 = Alice)")
+    play.add_argument("--partner", default="heuristic", choices=("heuristic", "human"))
+    play.add_argument("--style", default="full", choices=("full", "compact"))
+    play.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    play.set_defaults(func=_cmd_play)
     return parser
 
 

@@ -38,7 +38,7 @@ def encode(text: str, max_len: int) -> EncodedText:
 
 def decode(data, length) -> str:
     """Inverse of :func:`encode` (accepts numpy or jax arrays)."""
-    raw = bytes(np.asarray(data, np.uint8)[: int(length)].tolist())
+    raw = np.asarray(data, np.uint8)[: int(length)].tobytes()
     return raw.decode("utf-8", errors="replace")
 
 

@@ -6,6 +6,9 @@ cheaper than touching numpy scalars one by one.
 
 from __future__ import annotations
 
+from collections import Counter
+from typing import NamedTuple
+
 import jax
 import numpy as np
 
@@ -21,6 +24,43 @@ FIELDS = (
 )
 
 
+class StaticText(NamedTuple):
+    """Text of an episode that never changes: labels and the goal. Shared across rounds."""
+
+    obj_labels: list[str]
+    room_labels: list[str]
+    goal: str
+
+
+_STATIC: dict[tuple, StaticText] = {}
+_STATIC_MAX = 1 << 16
+_PLURAL = {"mouse": "mice", "loaf_bread": "loaves of bread", "bread": "breads"}
+
+
+def _plural(name: str, n: int) -> str:
+    return name if n == 1 else _PLURAL.get(name, name + "s")
+
+
+def static_text(ep: dict) -> StaticText:
+    """Labels and goal of a host episode, cached by its identity (ids, names, room types)."""
+    key = (ep["bed_id"], *ep["obj_id"], *ep["obj_name"], *ep["room_type"])
+    hit = _STATIC.get(key)
+    if hit is None:
+        obj_labels = [f"<{T.OBJECT_NAMES[n]}> ({i})" for n, i in zip(ep["obj_name"], ep["obj_id"])]
+        room_labels = [f"<{T.ROOM_TYPES[t]}> ({1000 * (r + 1)})" if t >= 0 else ""
+                       for r, t in enumerate(ep["room_type"])]
+        counts = Counter(T.OBJECT_NAMES[ep["obj_name"][o]] for o in range(T.NUM_TARGETS))
+        goal = "Transport " + ", ".join(f"{n} {_plural(name, n)}" for name, n in sorted(counts.items())) + " to the bed."
+        if len(_STATIC) >= _STATIC_MAX:
+            _STATIC.clear()
+        hit = _STATIC[key] = StaticText(obj_labels, room_labels, goal)
+    return hit
+
+
+# Kept as numpy only (needs_decision, pictures) or decoded on demand: not turned into lists.
+_ARRAY_ONLY = frozenset({"room_rect", "obj_delivered", "mem_frame", "done", "skill", "busy", "outcome", "msg_bytes"})
+
+
 class HostBatch:
     """Numpy copy of a batched State (leading axis = episodes), or of a single episode (`batched=False`)."""
 
@@ -33,10 +73,32 @@ class HostBatch:
         self.size = int(self.arrays["frame"].shape[0])
         self._cache: dict[int, dict] = {}
 
+    def prefetch(self, rows) -> None:
+        """Convert the given episodes to lists in one call per field (much faster than one by one)."""
+        rows = sorted({int(r) for r in rows} - set(self._cache))
+        if not rows:
+            return
+        from jaxworld.text.round import no_gc_pauses
+
+        with no_gc_pauses():
+            self._prefetch(rows)
+
+    def _prefetch(self, rows: list[int]) -> None:
+        # Message bytes stay numpy (decoded on demand): millions of small ints would wake the garbage
+        # collector, which then walks every cached list.
+        cols = {k: v[rows].tolist() for k, v in self.arrays.items() if k not in _ARRAY_ONLY}
+        msg_bytes = self.arrays["msg_bytes"]
+        for i, e in enumerate(rows):
+            ep = {k: c[i] for k, c in cols.items()}
+            ep["msg_bytes"] = msg_bytes[e]
+            ep["static"] = static_text(ep)
+            ep["obj_labels"], ep["room_labels"] = ep["static"].obj_labels, ep["static"].room_labels
+            self._cache[e] = ep
+
     def episode(self, e: int) -> dict:
-        """All fields of episode e as nested Python lists (cached)."""
+        """All fields of episode e as nested Python lists, plus `obj_labels` and `room_labels` (cached)."""
         if e not in self._cache:
-            self._cache[e] = {k: v[e].tolist() for k, v in self.arrays.items()}
+            self.prefetch([e])
         return self._cache[e]
 
     def needs_decision(self) -> np.ndarray:

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
+from typing import NamedTuple
 
 from jaxworld import types as T
 
 MESSAGE_PREFIX = "send a message:"
 
 
-@dataclasses.dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
     """A skill command for one agent. `text` is the message of a send-message command."""
 
     skill: int
@@ -19,8 +18,9 @@ class Command:
     text: str = ""
 
 
-@dataclasses.dataclass(frozen=True)
-class Option:
+class Option(NamedTuple):
+    """One menu entry. (NamedTuples: menus are built for every decision, so construction is hot.)"""
+
     letter: str
     text: str
     command: Command
@@ -31,24 +31,33 @@ class Option:
         return f"{self.letter}. {self.text}"
 
 
+def _letter(i: int) -> str:
+    s, i = "", i + 1
+    while i:
+        i, r = divmod(i - 1, 26)
+        s = chr(65 + r) + s
+    return s
+
+
+_LETTERS = [_letter(i) for i in range(128)]
+
+
 def letters(n: int) -> list[str]:
     """A, B, ..., Z, AA, AB, ... (menus rarely pass Z)."""
-    out = []
-    for i in range(n):
-        s, i = "", i + 1
-        while i:
-            i, r = divmod(i - 1, 26)
-            s = chr(65 + r) + s
-        out.append(s)
-    return out
+    return _LETTERS[:n] if n <= len(_LETTERS) else [_letter(i) for i in range(n)]
 
 
 def room_label(ep: dict, r: int) -> str:
-    return f"<{T.ROOM_TYPES[ep['room_type'][r]]}> ({1000 * (r + 1)})"
+    return ep["room_labels"][r]
 
 
 def object_label(ep: dict, o: int) -> str:
-    return f"<{T.OBJECT_NAMES[ep['obj_name'][o]]}> ({ep['obj_id'][o]})"
+    return ep["obj_labels"][o]
+
+
+_EXPLORE = Command(T.Skill.EXPLORE)
+_TRANSPORT = ("transport objects I'm holding to the bed", Command(T.Skill.TRANSPORT), (), False)
+_OPEN_MESSAGE = (f"{MESSAGE_PREFIX} <your message>", Command(T.Skill.SEND_MESSAGE), (), True)
 
 
 def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None = None) -> list[Option]:
@@ -58,37 +67,32 @@ def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None
     `message`: the text of the send-message option (CoELA writes it first); None leaves the option open,
     so that the answer itself carries the text (`send a message: ...`).
     """
-    entries: list[tuple[str, Command, tuple[str, ...], bool]] = []
+    rooms, labels = ep["room_labels"], ep["obj_labels"]
     here = ep["agent_room"][a]
-    for r, valid in enumerate(ep["room_valid"]):
-        if valid and r != here:
-            label = room_label(ep, r)
-            entries.append((f"go to {label}", Command(T.Skill.GO_TO, r), (label,), False))
-    entries.append(("explore current room " + room_label(ep, here), Command(T.Skill.EXPLORE), (), False))
+    entries = [(f"go to {rooms[r]}", Command(T.Skill.GO_TO, r), (rooms[r],), False)
+               for r, valid in enumerate(ep["room_valid"]) if valid and r != here]
+    entries.append((f"explore current room {rooms[here]}", _EXPLORE, (), False))
     hands = ep["hands"][a]
     free = hands.count(-1)
-    known, state, is_cont = ep["mem_known"][a], ep["mem_state"][a], ep["obj_is_container"]
+    is_cont = ep["obj_is_container"]
     if free:
-        for want, kind in ((False, "target object"), (True, "container")):
-            skill = T.Skill.GRASP_CONTAINER if want else T.Skill.GRASP_TARGET
-            for o, k in enumerate(known):
-                if k and ep["obj_valid"][o] and is_cont[o] == want and state[o] == T.MemState.ON_FLOOR:
-                    label = object_label(ep, o)
-                    entries.append((f"go grasp {kind} {label}", Command(skill, o), (label,), False))
-    held_targets = [h for h in hands if h >= 0 and not is_cont[h]]
-    for c in (h for h in hands if h >= 0 and is_cont[h]):
-        if ep["obj_in"].count(c) < T.CONTAINER_CAPACITY:
-            for t in held_targets:
-                lt, lc = object_label(ep, t), object_label(ep, c)
-                entries.append((f"put {lt} into the container {lc}", Command(T.Skill.PUT_IN, t, c), (lt, lc), False))
+        known, state, valid = ep["mem_known"][a], ep["mem_state"][a], ep["obj_valid"]
+        lying = [o for o, k in enumerate(known) if k and valid[o] and state[o] == T.MemState.ON_FLOOR]
+        entries += [(f"go grasp target object {labels[o]}", Command(T.Skill.GRASP_TARGET, o), (labels[o],), False)
+                    for o in lying if not is_cont[o]]
+        entries += [(f"go grasp container {labels[o]}", Command(T.Skill.GRASP_CONTAINER, o), (labels[o],), False)
+                    for o in lying if is_cont[o]]
     if free < 2:
-        entries.append(("transport objects I'm holding to the bed", Command(T.Skill.TRANSPORT), (), False))
+        held_targets = [h for h in hands if h >= 0 and not is_cont[h]]
+        for c in (h for h in hands if h >= 0 and is_cont[h]):
+            if ep["obj_in"].count(c) < T.CONTAINER_CAPACITY:
+                for t in held_targets:
+                    lt, lc = labels[t], labels[c]
+                    entries.append((f"put {lt} into the container {lc}", Command(T.Skill.PUT_IN, t, c), (lt, lc), False))
+        entries.append(_TRANSPORT)
     if allow_message:
         if message is None:
-            entries.append((f"{MESSAGE_PREFIX} <your message>", Command(T.Skill.SEND_MESSAGE), (), True))
+            entries.append(_OPEN_MESSAGE)
         else:
             entries.append((f"{MESSAGE_PREFIX} {message}", Command(T.Skill.SEND_MESSAGE, text=message), (), False))
-    return [
-        Option(letter, text, cmd, mentions, open_msg)
-        for letter, (text, cmd, mentions, open_msg) in zip(letters(len(entries)), entries)
-    ]
+    return [Option(letter, *entry) for letter, entry in zip(letters(len(entries)), entries)]

@@ -61,7 +61,7 @@ def _norm(text: str) -> str:
 
 
 def _ok(option: Option, how: str, text: str | None = None) -> ParseResult:
-    cmd = option.command if text is None else dataclasses.replace(option.command, text=text)
+    cmd = option.command if text is None else option.command._replace(text=text)
     return ParseResult(ParseStatus.OK, option, cmd, how)
 
 

@@ -6,8 +6,6 @@ are pure functions of a host episode (see :class:`jaxworld.text.host.HostBatch`)
 
 from __future__ import annotations
 
-from collections import Counter
-
 from jaxworld import types as T
 from jaxworld.messages import decode
 from jaxworld.text.menu import Option, object_label, room_label
@@ -15,48 +13,44 @@ from jaxworld.text.menu import Option, object_label, room_label
 STYLES = ("full", "compact")
 DIALOGUE_LAST = 8
 
-_PLURAL = {"mouse": "mice", "loaf_bread": "loaves of bread", "bread": "breads"}
 _STATUS_FULL = {T.RoomStatus.NONE: "not explored", T.RoomStatus.PART: "partly explored",
                 T.RoomStatus.ALL: "fully explored"}
 _STATUS_COMPACT = {T.RoomStatus.NONE: "none", T.RoomStatus.PART: "part", T.RoomStatus.ALL: "all"}
-_SKILL_TEXT = {
-    T.Skill.GO_TO: "go to {room}",
+_FIXED_TEXT = {
     T.Skill.EXPLORE: "explore current room",
-    T.Skill.GRASP_TARGET: "go grasp target object {obj}",
-    T.Skill.GRASP_CONTAINER: "go grasp container {obj}",
-    T.Skill.PUT_IN: "put {obj} into the container {cont}",
     T.Skill.TRANSPORT: "transport objects I'm holding to the bed",
     T.Skill.SEND_MESSAGE: "send a message",
     T.Skill.WAIT: "wait",
 }
-
-
-def _plural(name: str, n: int) -> str:
-    if n == 1:
-        return name
-    return _PLURAL.get(name, name + "s")
+_OUTCOME_FULL = {int(k): v for k, v in T.OUTCOME_TEXT.items()}
+_OUTCOME_SHORT = {int(o): o.name.lower() for o in T.Outcome}
 
 
 def goal_text(ep: dict) -> str:
-    counts = Counter(T.OBJECT_NAMES[ep["obj_name"][o]] for o in range(T.NUM_TARGETS))
-    parts = [f"{n} {_plural(name, n)}" for name, n in sorted(counts.items())]
-    return f"Transport {', '.join(parts)} to the bed."
+    """`Transport 3 apples, 2 bananas, ... to the bed.`"""
+    return ep["static"].goal
 
 
 def _safe_label(ep, kind, index):
     if kind == "room":
-        return room_label(ep, index) if 0 <= index < T.MAX_ROOMS and ep["room_valid"][index] else f"room #{index}"
-    return object_label(ep, index) if 0 <= index < T.NUM_OBJECTS else f"object #{index}"
+        return ep["room_labels"][index] if 0 <= index < T.MAX_ROOMS and ep["room_valid"][index] else f"room #{index}"
+    return ep["obj_labels"][index] if 0 <= index < T.NUM_OBJECTS else f"object #{index}"
 
 
 def action_text(ep: dict, skill: int, arg0: int, arg1: int) -> str:
     """A skill command in the menu's words."""
-    template = _SKILL_TEXT.get(skill)
-    if template is None:
-        return "an invalid action"
-    return template.format(
-        room=_safe_label(ep, "room", arg0), obj=_safe_label(ep, "obj", arg0), cont=_safe_label(ep, "obj", arg1)
-    )
+    fixed = _FIXED_TEXT.get(skill)
+    if fixed is not None:
+        return fixed
+    if skill == T.Skill.GO_TO:
+        return "go to " + _safe_label(ep, "room", arg0)
+    if skill == T.Skill.GRASP_TARGET:
+        return "go grasp target object " + _safe_label(ep, "obj", arg0)
+    if skill == T.Skill.GRASP_CONTAINER:
+        return "go grasp container " + _safe_label(ep, "obj", arg0)
+    if skill == T.Skill.PUT_IN:
+        return f"put {_safe_label(ep, 'obj', arg0)} into the container {_safe_label(ep, 'obj', arg1)}"
+    return "an invalid action"
 
 
 def dialogue(ep: dict, a: int, params: T.Params, last: int = DIALOGUE_LAST) -> list[tuple[int, int, str]]:
@@ -95,11 +89,14 @@ def _held(ep, a):
     return out
 
 
-def _found(ep, a, room):
-    """Labels of objects agent a last saw lying in `room`."""
-    known, state, mroom = ep["mem_known"][a], ep["mem_state"][a], ep["mem_room"][a]
-    return [object_label(ep, o) for o in range(T.NUM_OBJECTS)
-            if known[o] and mroom[o] == room and state[o] == T.MemState.ON_FLOOR]
+def _found_by_room(ep, a) -> dict[int, list[str]]:
+    """{room: labels of the objects agent a last saw lying there}, in object order."""
+    known, state, mroom, labels = ep["mem_known"][a], ep["mem_state"][a], ep["mem_room"][a], ep["obj_labels"]
+    out: dict[int, list[str]] = {}
+    for o in range(T.NUM_OBJECTS):
+        if known[o] and state[o] == T.MemState.ON_FLOOR:
+            out.setdefault(mroom[o], []).append(labels[o])
+    return out
 
 
 def _delivered(ep, a):
@@ -137,7 +134,8 @@ def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
     lines.append("I hold " + " and ".join(hand_text) + ".")
     here = ep["agent_room"][a]
     status = ep["room_status"][a]
-    found = _found(ep, a, here)
+    found_at = _found_by_room(ep, a)
+    found = found_at.get(here, [])
     lines.append(f"I am in {room_label(ep, here)}, which I have {_STATUS_FULL[status[here]]}; "
                  + (f"here I found {', '.join(found)}." if found else "I found nothing to take here."))
     for b in partners:
@@ -151,7 +149,7 @@ def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
                          f"at frame {seen}, holding {what}.")
     for r, valid in enumerate(ep["room_valid"]):
         if valid and r != here:
-            f = _found(ep, a, r)
+            f = found_at.get(r)
             lines.append(f"{room_label(ep, r)} is {_STATUS_FULL[status[r]]}"
                          + (f"; I found {', '.join(f)} there." if f else "."))
     lines += ["", "Dialogue history:"]
@@ -159,7 +157,7 @@ def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
     lines += [f'{_name(s)} (frame {f}): "{t}"' for s, f, t in talk] or ["(none)"]
     lines += ["", "Previous actions:"]
     acts = previous_actions(ep, a)
-    lines += [f"frame {f}: {t} ({T.OUTCOME_TEXT[T.Outcome(o)]})" for f, t, o in acts] or ["(none)"]
+    lines += [f"frame {f}: {t} ({_OUTCOME_FULL[o]})" for f, t, o in acts] or ["(none)"]
     lines += ["", "Available actions:"] + [o.line() for o in menu]
     return "\n".join(lines)
 
@@ -176,11 +174,12 @@ def render_compact(ep: dict, a: int, params: T.Params, menu: list[Option]) -> st
             label, inside = item
             hands.append(label + (f"[{' '.join(inside)}]" if inside else ""))
     delivered = _delivered(ep, a)
+    found_at = _found_by_room(ep, a)
     lines = [
         f"goal: {goal_text(ep)} bed: {room_label(ep, ep['bed_room'])}",
         f"me: {_name(a)} | frame {ep['frame']}/{params.max_frames} | delivered {len(delivered)}/{T.NUM_TARGETS}",
         f"hold: {' | '.join(hands)}",
-        f"here: {room_label(ep, here)} {_STATUS_COMPACT[status[here]]}: {' '.join(_found(ep, a, here)) or '-'}",
+        f"here: {room_label(ep, here)} {_STATUS_COMPACT[status[here]]}: {' '.join(found_at.get(here, [])) or '-'}",
     ]
     for b in range(len(ep["agent_room"])):
         if b != a:
@@ -190,13 +189,13 @@ def render_compact(ep: dict, a: int, params: T.Params, menu: list[Option]) -> st
             else:
                 items = " ".join(object_label(ep, h) for h in ep["seen_agent_hands"][a][b] if h >= 0) or "-"
                 lines.append(f"{_name(b)}: {room_label(ep, ep['seen_agent_room'][a][b])} f{seen} hold {items}")
-    rooms = [f"{room_label(ep, r)} {_STATUS_COMPACT[status[r]]}: {' '.join(_found(ep, a, r)) or '-'}"
+    rooms = [f"{room_label(ep, r)} {_STATUS_COMPACT[status[r]]}: {' '.join(found_at.get(r, [])) or '-'}"
              for r, valid in enumerate(ep["room_valid"]) if valid and r != here]
     lines.append("rooms: " + "; ".join(rooms))
     talk = dialogue(ep, a, params, last=4)
     lines.append("msgs: " + (" | ".join(f"{_name(s)}@{f}: {t}" for s, f, t in talk) or "-"))
     acts = previous_actions(ep, a)[-5:]
-    lines.append("acts: " + ("; ".join(f"f{f} {t} ({T.Outcome(o).name.lower()})" for f, t, o in acts) or "-"))
+    lines.append("acts: " + ("; ".join(f"f{f} {t} ({_OUTCOME_SHORT[o]})" for f, t, o in acts) or "-"))
     lines.append("options:")
     lines += [o.line() for o in menu]
     return "\n".join(lines)

@@ -1,0 +1,65 @@
+"""Play one agent from the terminal: read the text and the menu, answer with a letter or a message.
+
+    jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import numpy as np
+
+from agents.heuristic import heuristic_policy
+from jaxworld import dynamics, episodes
+from jaxworld import types as T
+from jaxworld.gym_env import _compiled, commands_to_action
+from jaxworld.text import host as H
+from jaxworld.text import menu as M
+from jaxworld.text import parse as P
+from jaxworld.text import render as R
+
+PARTNERS = ("heuristic", "human")
+
+
+def play(episode_id: str, seat: int = 0, partner: str = "heuristic", style: str = "full",
+         params: T.Params = T.Params(), read: Callable[[str], str] = input,
+         write: Callable[[str], None] = print) -> dict:
+    """Run one episode with human seat(s); returns the final metrics. Type 'quit' to stop early."""
+    if partner not in PARTNERS:
+        raise ValueError(f"unknown partner {partner!r}; allowed: {', '.join(PARTNERS)}")
+    if not 0 <= seat < params.num_agents:
+        raise ValueError(f"seat must be in [0, {params.num_agents - 1}], got {seat}")
+    humans = {seat} if partner == "heuristic" else set(range(params.num_agents))
+    fns = _compiled(params)
+    policy = jax.jit(lambda s: heuristic_policy(None, s, params))
+    spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
+    state = fns["reset"](spec)
+    while not bool(state.done):
+        host = H.HostBatch(state, params, batched=False)
+        ep, deciding = host.episode(0), host.needs_decision()[0]
+        auto = jax.device_get(policy(state))
+        commands: list[M.Command | None] = [None] * params.num_agents
+        for a in range(params.num_agents):
+            if not deciding[a]:
+                continue
+            if a not in humans:
+                commands[a] = M.Command(int(auto.skill[a]), int(auto.arg0[a]), int(auto.arg1[a]))
+                continue
+            menu = M.build_menu(ep, a, allow_message=True)
+            write("\n" + R.render(ep, a, params, menu, style))
+            while commands[a] is None:
+                answer = read(f"{T.AGENT_NAMES[a]}> ")
+                if answer.strip().lower() in ("quit", "exit", "q"):
+                    write("stopped.")
+                    return {k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()}
+                result = P.parse(menu, answer)
+                if result.ok:
+                    commands[a] = result.command
+                else:
+                    write(f"({result.status.value}: type a letter such as A, an option's text, "
+                          f"or 'send a message: ...')")
+        state = fns["sud"](state, commands_to_action(commands, params))
+    metrics = {k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()}
+    write(f"episode over at frame {metrics['frames']}: delivered {metrics['delivered']}/{T.NUM_TARGETS}")
+    return metrics

@@ -1,0 +1,35 @@
+import jax
+import numpy as np
+from PIL import Image
+
+from conftest import PARAMS, one_spec
+from jaxworld import cli, dynamics, play, viewer
+from jaxworld import types as T
+
+EID = "tw0-f04-p4024377-l0-enough-food"
+
+
+def test_render_writes_gif_and_pngs(tmp_path, capsys):
+    gif, pngs = tmp_path / "ep.gif", tmp_path / "frames"
+    assert cli.main(["render", EID, "-o", str(gif), "--png", str(pngs), "--every", "300"]) == 0
+    im = Image.open(gif)
+    assert im.n_frames >= 10 and im.size[0] > 300
+    assert len(list(pngs.glob("frame_*.png"))) == im.n_frames
+
+
+def test_picture_shows_agents_and_message_bubbles(world):
+    s = world["reset"](one_spec(EID))
+    s = world["step_until_decision"](s, dynamics.make_action(PARAMS, T.Skill.SEND_MESSAGE, text="hello Bob"))
+    img = np.asarray(viewer.draw_state(jax.tree.map(np.asarray, s), PARAMS))
+    colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
+    assert viewer.AGENT_COLOURS[0] in colours and viewer.AGENT_COLOURS[1] in colours
+    assert viewer._recent_messages(jax.tree.map(np.asarray, s)) == {0: "hello Bob", 1: "hello Bob"}
+
+
+def test_play_from_the_terminal_with_a_heuristic_partner():
+    answers = iter(["nonsense", "send a message: I explore here", "B", "quit"])
+    shown = []
+    metrics = play.play(EID, seat=0, partner="heuristic", read=lambda prompt: next(answers), write=shown.append)
+    text = "\n".join(shown)
+    assert "Available actions:" in text and "(no_option:" in text and "stopped." in text
+    assert metrics["messages"] == 1
