@@ -1,8 +1,13 @@
-"""Shared fixtures. Two host CPU devices, so that sharding is exercised by every batched test."""
+"""Shared fixtures. Two host CPU devices, so that sharding is exercised by every batched test.
+
+XLA's backend optimisations are off in tests: compiling dominates the suite's time, the programs run
+long enough either way, and integer dynamics give the same bits at any optimisation level (the golden
+trajectory test checks that).
+"""
 
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2 --xla_backend_optimization_level=0")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 

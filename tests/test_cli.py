@@ -5,11 +5,12 @@ from jaxworld import cli
 
 def test_eval_prints_the_table_and_writes_json(tmp_path, capsys):
     out = tmp_path / "r.json"
-    assert cli.main(["eval", "--split", "tdw24-test", "--episodes", "4", "--batch-size", "4", "--json", str(out)]) == 0
+    # The same shapes as tests/test_agents_jax.py, so the compiled rollout is reused.
+    assert cli.main(["eval", "--split", "tdw24-test", "--batch-size", "24", "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "| heuristic | Total | 4 |" in text and "Comp." in text
+    assert "| heuristic | Total | 24 |" in text and "| heuristic | Food | 12 |" in text and "Comp." in text
     data = json.loads(out.read_text())
-    assert len(data["episodes"]) == 4 and data["summary"]["Total"]["transport_rate"]["n"] == 4
+    assert len(data["episodes"]) == 24 and data["summary"]["Total"]["transport_rate"]["n"] == 24
 
 
 def test_bad_input_is_a_clear_error(capsys):

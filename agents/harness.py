@@ -1,0 +1,389 @@
+"""The evaluation harness and trace collector: many episodes in lock-step decision rounds.
+
+Each round: one device-to-host transfer, menus and texts of the deciding agents only, every pending
+request of the batch sent to its backend together, answers parsed (re-asked once, then a stated default),
+one jitted step of the whole batch. Finished episodes are written out at once (one JSON line each, in
+sharded files) and their slots refilled with the next episodes.
+
+Running the same command again finishes only the missing episodes (those without a final record, and
+those that ended in a backend error); the results equal an uninterrupted run's, since every answer
+depends only on (seed, episode, agent, decision) and the world is batch invariant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import hashlib
+import json
+import os
+import subprocess
+import time
+import zlib
+from importlib import metadata
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from agents import rollout
+from agents.llm.base import BackendError, Sampling
+from agents.planners import JAX_PLANNERS, Decision, clean_message, make_planner, split_thought
+from jaxworld import dynamics, episodes, messages, report
+from jaxworld import types as T
+from jaxworld.text import parse as P
+from jaxworld.text.host import HostBatch
+from jaxworld.text.menu import Command, build_menu
+from jaxworld.text.render import render
+from jaxworld.text.round import no_gc_pauses
+
+TRACE_SCHEMA = 1
+STATUSES = ("completed", "frame_limit", "aborted", "backend_error")
+DEFAULT_ACTIONS = {"explore": Command(T.Skill.EXPLORE), "wait": Command(T.Skill.WAIT),
+                   "transport": Command(T.Skill.TRANSPORT)}
+HARNESS_COLUMNS = report.COLUMNS + (
+    ("tokens", "Tokens", 0),
+    ("parse_failures", "Parse fail", 2),
+    ("llm_calls", "LLM calls", 1),
+)
+
+
+def _seed(*parts) -> int:
+    return zlib.crc32("/".join(str(p) for p in parts).encode()) & 0x7FFFFFFF
+
+
+@dataclasses.dataclass
+class Seat:
+    """One agent of the team: a JAX planner, or an LLM planner on a backend."""
+
+    planner: str
+    backend: str | None = None
+    options: dict = dataclasses.field(default_factory=dict)
+
+
+class Harness:
+    def __init__(self, config: dict, backends: dict[str, Any] | None = None):
+        """`config`: see configs/eval/*.yaml. `backends`: ready backend objects by name (else built from
+        config['backends'])."""
+        from agents.config import build_backends, validate_eval_config
+
+        self.config = validate_eval_config(config)
+        cfg = self.config
+        self.params = dynamics_params(cfg)
+        self.seats = [Seat(**s) for s in cfg["agents"]]
+        seat_names = tuple(s.planner for s in self.seats)
+        self.params = rollout.with_oracle_seats(self.params, seat_names)
+        self.style = cfg["style"]
+        self.sampling = Sampling(**cfg["sampling"])
+        self.backends = backends if backends is not None else build_backends(cfg.get("backends", {}))
+        for s in self.seats:
+            if s.planner not in JAX_PLANNERS and s.backend not in self.backends:
+                raise ValueError(f"agents: seat {s.planner!r} names backend {s.backend!r}; "
+                                 f"defined backends: {sorted(self.backends)}")
+        self.planners = {
+            i: make_planner(s.planner, sampling=self._seat_sampling(s), prompt_dir=cfg.get("prompt_dir"),
+                            **s.options)
+            for i, s in enumerate(self.seats) if s.planner not in JAX_PLANNERS
+        }
+        self.jax_seats = [i for i, s in enumerate(self.seats) if s.planner in JAX_PLANNERS]
+        self.out = cfg["output"]
+        self.config_hash = config_hash(cfg)
+        A = self.params.num_agents
+        names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
+                      else "heuristic" for i in range(A))
+        policy = rollout.team_policy(names)
+        p = self.params
+        self._reset = jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, p)))
+        self._step = jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, p)))
+        self._jax_actions = jax.jit(jax.vmap(lambda s: policy(None, s, p)))
+
+    def _seat_sampling(self, seat: Seat) -> Sampling:
+        over = seat.options.pop("sampling", None) if seat.options else None
+        return Sampling(**{**self.config["sampling"], **(over or {})})
+
+    def seat_of(self, agent: int) -> int:
+        return agent % len(self.seats)
+
+    # -- files
+    def _records(self) -> dict[str, dict]:
+        """Final records already written (the last one per episode wins)."""
+        done = {}
+        for path in sorted(glob.glob(os.path.join(self.out, "traces-*.jsonl"))):
+            with open(path, encoding="utf-8") as f:
+                for line in f:
+                    line = line.strip()
+                    if not line:
+                        continue
+                    try:
+                        rec = json.loads(line)
+                    except json.JSONDecodeError:
+                        continue  # a line cut by an interruption: that episode runs again
+                    if rec.get("config_hash") != self.config_hash:
+                        raise ValueError(
+                            f"{path} holds episodes of another configuration (hash {rec.get('config_hash')} != "
+                            f"{self.config_hash}); use a new output folder"
+                        )
+                    done[rec["episode_id"]] = rec
+        return done
+
+    def _open_shard(self):
+        os.makedirs(self.out, exist_ok=True)
+        n = len(glob.glob(os.path.join(self.out, "traces-*.jsonl")))
+        return open(os.path.join(self.out, f"traces-{n:05d}.jsonl"), "a", encoding="utf-8")
+
+    # -- the loop
+    def run(self, progress: bool = True) -> dict:
+        cfg = self.config
+        ids = episodes.split_ids(cfg["split"], cfg["episodes"], cfg["start"])
+        records = self._records()
+        todo = [e for e in ids if e not in records or records[e]["status"] == "backend_error"]
+        if todo:
+            with self._open_shard() as shard:
+                self._run_episodes(todo, shard, progress)
+            records = self._records()
+        return self.write_results(ids, records)
+
+    def _run_episodes(self, todo: list[str], shard, progress: bool) -> None:
+        from tqdm import tqdm
+
+        B = self.config["batch_size"]
+        queue = list(todo)
+        slots = [queue.pop(0) for _ in range(min(B, len(todo)))]
+        live = np.arange(B) < len(slots)
+        slots += [slots[-1]] * (B - len(slots))  # padding rows stay idle
+        state = self._reset(episodes.specs(slots))
+        traces = [self._new_trace(e) for e in slots]
+        bar = tqdm(total=len(todo), desc="episodes", disable=not progress, unit="ep", mininterval=2.0)
+        t0, decisions, tokens = time.perf_counter(), 0, 0
+        while live.any():
+            host = HostBatch(state, self.params)
+            deciding = host.needs_decision() & live[:, None]
+            jax_act = jax.device_get(self._jax_actions(state)) if self.jax_seats else None
+            commands: dict[tuple[int, int], Command] = {}
+            try:
+                n_tok = self._decide(host, deciding, traces, commands)
+            except BackendError as err:
+                # The whole round failed after the backend's retries: these episodes end as backend errors.
+                for e in np.flatnonzero(deciding.any(1)):
+                    traces[e]["error"] = str(err)[:500]
+                    self._finish(e, state, traces, shard, "backend_error")
+                    live[e] = False
+                n_tok = 0
+            tokens += n_tok
+            decisions += int(deciding.sum())
+            action = self._batch_action(commands, jax_act, deciding)
+            state = self._step(state, action)
+            done = np.asarray(state.done)
+            invalid = np.asarray(state.invalid_actions).sum(1)
+            delivered = (np.asarray(state.obj_delivered) & ~np.asarray(state.obj_is_container)).sum(1)
+            for e in np.flatnonzero(live & (done | (invalid > self.config["max_invalid"]))):
+                status = ("aborted" if invalid[e] > self.config["max_invalid"] and not done[e] else
+                          "completed" if delivered[e] >= T.NUM_TARGETS else "frame_limit")
+                self._finish(e, state, traces, shard, status)
+                live[e] = False
+                bar.update(1)
+            # Refill free slots with the next episodes.
+            free = [int(e) for e in np.flatnonzero(~live)]
+            if queue and free:
+                take = free[: len(queue)]
+                new_ids = [queue.pop(0) for _ in take]
+                # Reset a full batch (padded with repeats) so that the compiled reset is reused.
+                fresh = self._reset(episodes.specs(new_ids + [new_ids[-1]] * (B - len(new_ids))))
+                rows = jnp.asarray(take)
+                state = jax.tree.map(lambda s, f: s.at[rows].set(f[: len(take)]), state, fresh)
+                for e, eid in zip(take, new_ids):
+                    slots[e], traces[e], live[e] = eid, self._new_trace(eid), True
+            elapsed = time.perf_counter() - t0
+            bar.set_postfix(decisions_s=f"{decisions / elapsed:.0f}", tokens_s=f"{tokens / elapsed:.0f}")
+        bar.close()
+
+    def _new_trace(self, eid: str) -> dict:
+        return {"episode_id": eid, "decisions": [], "count": [0] * self.params.num_agents, "llm_calls": 0,
+                "tokens": 0, "parse_failures": 0}
+
+    def _decide(self, host: HostBatch, deciding: np.ndarray, traces: list[dict],
+                commands: dict[tuple[int, int], Command]) -> int:
+        """Fill `commands` for the deciding LLM seats of every episode; returns tokens used."""
+        pairs = [(int(e), int(a)) for e, a in zip(*deciding.nonzero()) if self.seat_of(int(a)) in self.planners]
+        if not pairs:
+            return 0
+        tokens = 0
+        with no_gc_pauses():
+            host.prefetch({e for e, _ in pairs})
+            ctx = {}
+            for e, a in pairs:
+                ep, tr = host.episode(e), traces[e]
+                planner = self.planners[self.seat_of(a)]
+                index = tr["count"][a]
+                base = build_menu(ep, a, allow_message=False)
+                d = Decision(tr["episode_id"], a, index, render(ep, a, self.params, base, self.style),
+                             _seed(self.config["seed"], tr["episode_id"], a, index))
+                ctx[e, a] = {"ep": ep, "planner": planner, "decision": d, "message": None}
+                # Record the outcome of this agent's previous skill (it just ended).
+                if tr["decisions"] and index > 0:
+                    for rec in reversed(tr["decisions"]):
+                        if rec["agent"] == a:
+                            rec["result"] = T.Outcome(int(host.arrays["outcome"][e, a])).name.lower()
+                            break
+        # Stage 1: messages (CoELA, RoCo's opening dialogue).
+        stage1 = [(k, c["planner"].message_request(c["decision"])) for k, c in ctx.items()]
+        stage1 = [(k, r) for k, r in stage1 if r is not None]
+        tokens += self._ask(stage1, ctx, "message")
+        # Stage 2: the action, for everyone whose message is not the action itself.
+        stage2 = []
+        for (e, a), c in ctx.items():
+            planner, d = c["planner"], c["decision"]
+            if planner.message_is_action(d):
+                text = clean_message(c.get("message_raw", ""))
+                c["command"] = Command(T.Skill.SEND_MESSAGE, text=text) if text else DEFAULT_ACTIONS["wait"]
+                c["status"], c["answer"] = ("ok" if text else "empty_message"), c.get("message_raw", "")
+                continue
+            msg = clean_message(c.get("message_raw", "")) if "message_raw" in c else None
+            allow = planner.menu_has_message(d) or bool(msg)
+            menu = build_menu(c["ep"], a, allow_message=allow, message=msg or None)
+            c["menu"] = menu
+            c["decision"] = d = dataclasses.replace(d, observation=render(c["ep"], a, self.params, menu, self.style))
+            stage2.append(((e, a), planner.action_request(d, [o.letter for o in menu])))
+        tokens += self._ask(stage2, ctx, "action")
+        # Parse, re-ask the failures once, then fall back.
+        for attempt in range(self.config["reask"] + 1):
+            retry = []
+            for k, r in stage2:
+                c = ctx[k]
+                if "command" in c:
+                    continue
+                thought, action_text = split_thought(c["answer"])
+                result = P.parse(c["menu"], action_text)
+                c["thought"], c["status"] = thought, result.status.value
+                if result.ok:
+                    c["command"] = result.command
+                elif attempt < self.config["reask"]:
+                    retry.append((k, dataclasses.replace(r, seed=(r.seed or 0) + 7919 * (attempt + 1))))
+                    c.setdefault("reasks", 0)
+                    c["reasks"] += 1
+                else:
+                    c["command"] = DEFAULT_ACTIONS[self.config["default_action"]]
+                    c["fallback"] = True
+            if not retry:
+                break
+            tokens += self._ask(retry, ctx, "action")
+            stage2 = retry
+        for (e, a), c in ctx.items():
+            tr = traces[e]
+            cmd = c["command"]
+            commands[e, a] = cmd
+            tr["parse_failures"] += int(c.get("fallback", False)) + c.get("reasks", 0)
+            tr["tokens"] += c.get("tokens", 0)
+            tr["llm_calls"] += 1 + (c.get("message_raw") is not None) + c.get("reasks", 0)
+            rec = {
+                "agent": a, "frame": int(host.arrays["frame"][e]), "index": c["decision"].index,
+                "prompt": c["decision"].observation if self.config["trace_prompts"] else None,
+                "message_raw": c.get("message_raw"), "raw": c.get("answer"), "thought": c.get("thought", ""),
+                "command": {"skill": T.Skill(cmd.skill).name.lower(), "arg0": cmd.arg0, "arg1": cmd.arg1,
+                            "text": cmd.text},
+                "parse_status": c.get("status"), "reasks": c.get("reasks", 0), "fallback": c.get("fallback", False),
+            }
+            tr["decisions"].append(rec)
+            tr["count"][a] += 1
+        return tokens
+
+    def _ask(self, items, ctx, stage: str) -> int:
+        """Send requests grouped by backend; store answers in ctx. Returns tokens used."""
+        by_backend: dict[str, list] = {}
+        for k, r in items:
+            seat = self.seats[self.seat_of(k[1])]
+            by_backend.setdefault(seat.backend, []).append((k, r))
+        tokens = 0
+        for name, group in by_backend.items():
+            responses = self.backends[name].generate([r for _, r in group])
+            for (k, _), resp in zip(group, responses):
+                ctx[k]["message_raw" if stage == "message" else "answer"] = resp.text
+                ctx[k]["tokens"] = ctx[k].get("tokens", 0) + resp.prompt_tokens + resp.completion_tokens
+                tokens += resp.prompt_tokens + resp.completion_tokens
+        return tokens
+
+    def _batch_action(self, commands, jax_act, deciding) -> T.Action:
+        B, A = deciding.shape
+        L = self.params.message_len
+        skill = np.zeros((B, A), np.int32)
+        arg0 = np.zeros((B, A), np.int32)
+        arg1 = np.zeros((B, A), np.int32)
+        msg = np.zeros((B, A, L), np.uint8)
+        length = np.zeros((B, A), np.int32)
+        if jax_act is not None:
+            for a in range(A):
+                if self.seat_of(a) in self.jax_seats:
+                    skill[:, a], arg0[:, a], arg1[:, a] = jax_act.skill[:, a], jax_act.arg0[:, a], jax_act.arg1[:, a]
+        for (e, a), c in commands.items():
+            skill[e, a], arg0[e, a], arg1[e, a] = c.skill, c.arg0, c.arg1
+            if c.text:
+                enc = messages.encode(c.text, L)
+                msg[e, a], length[e, a] = enc.data, enc.length
+        return T.Action(jnp.asarray(skill), jnp.asarray(arg0), jnp.asarray(arg1), jnp.asarray(msg), jnp.asarray(length))
+
+    def _finish(self, e: int, state, traces, shard, status: str) -> None:
+        tr = traces[e]
+        one = jax.tree.map(lambda x: x[e], state)
+        m = {k: np.asarray(v).item() for k, v in dynamics.metrics(one).items()}
+        m.update(tokens=tr["tokens"], parse_failures=tr["parse_failures"], llm_calls=tr["llm_calls"])
+        rec = {
+            "schema": TRACE_SCHEMA, "episode_id": tr["episode_id"], "config_hash": self.config_hash,
+            "world_version": T.WORLD_VERSION, "team": [s.planner for s in self.seats], "status": status,
+            "metrics": m, "decisions": tr["decisions"], "error": tr.get("error"),
+        }
+        shard.write(json.dumps(rec) + "\n")
+        shard.flush()
+
+    # -- results
+    def write_results(self, ids: list[str], records: dict[str, dict]) -> dict:
+        rows = [records[e] for e in ids if e in records]
+        present = [r["episode_id"] for r in rows]
+        keys = [k for k, _, _ in HARNESS_COLUMNS]
+        metrics = {k: np.array([r["metrics"].get(k, 0) for r in rows], float) for k in keys}
+        summary = report.summarize(present, metrics, HARNESS_COLUMNS) if present else {}
+        label = "+".join(s.planner for s in self.seats)
+        results = {
+            "config": self.config, "config_hash": self.config_hash, "git_revision": git_revision(),
+            "packages": package_versions(), "world_version": T.WORLD_VERSION,
+            "statuses": {s: sum(r["status"] == s for r in rows) for s in STATUSES},
+            "summary": summary,
+            "episodes": [{"episode_id": r["episode_id"], "status": r["status"], **r["metrics"]} for r in rows],
+        }
+        os.makedirs(self.out, exist_ok=True)
+        with open(os.path.join(self.out, "results.json"), "w") as f:
+            json.dump(results, f, indent=1)
+        table = report.markdown_table({label: summary}, HARNESS_COLUMNS) if summary else "(no episodes)"
+        with open(os.path.join(self.out, "results.md"), "w") as f:
+            f.write(f"# {self.config['name']}\n\n{table}\n\nStatuses: {results['statuses']}\n")
+        results["table"] = table
+        return results
+
+
+def dynamics_params(cfg: dict) -> T.Params:
+    return T.Params().replace(**cfg.get("world", {}))
+
+
+def config_hash(cfg: dict) -> str:
+    """Hash of what determines the episodes' outcomes (not how many, nor where they are written)."""
+    keep = {k: v for k, v in cfg.items() if k not in ("episodes", "start", "output", "batch_size", "name")}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def git_revision() -> str | None:
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                              timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for name in ("jaxworld", "jax", "jaxlib", "numpy", "torch", "transformers", "peft", "openai", "gymnasium"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out

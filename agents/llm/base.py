@@ -1,0 +1,81 @@
+"""The backend protocol: a batch of requests in, a batch of responses out.
+
+A backend error is an error (an exception after retries), never text handed to the world as an answer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Protocol, Sequence
+
+
+@dataclasses.dataclass(frozen=True)
+class Sampling:
+    """Sampling parameters (CoELA's TDW-MAT defaults: temperature 0.7, top_p 1.0, 64 new tokens)."""
+
+    temperature: float = 0.7
+    top_p: float = 1.0
+    max_tokens: int = 64
+    stop: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        if not 0.0 <= self.temperature <= 5.0:
+            raise ValueError(f"sampling.temperature must be in [0, 5], got {self.temperature}")
+        if not 0.0 < self.top_p <= 1.0:
+            raise ValueError(f"sampling.top_p must be in (0, 1], got {self.top_p}")
+        if not 1 <= self.max_tokens <= 8192:
+            raise ValueError(f"sampling.max_tokens must be in [1, 8192], got {self.max_tokens}")
+
+    @property
+    def greedy(self) -> bool:
+        return self.temperature == 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Request:
+    """Chat messages (list of {'role', 'content'}) or a plain prompt; optional allowed answers."""
+
+    messages: tuple[tuple[str, str], ...] = ()  # (role, content) pairs
+    prompt: str | None = None
+    sampling: Sampling = Sampling()
+    seed: int | None = None
+    allowed: tuple[str, ...] | None = None  # the answer must be one of these
+
+    @staticmethod
+    def chat(messages: Sequence[dict], sampling: Sampling = Sampling(), seed: int | None = None,
+             allowed: Sequence[str] | None = None) -> "Request":
+        return Request(tuple((m["role"], m["content"]) for m in messages), None, sampling, seed,
+                       tuple(allowed) if allowed is not None else None)
+
+    def message_dicts(self) -> list[dict]:
+        return [{"role": r, "content": c} for r, c in self.messages]
+
+    def cache_key(self, model: str) -> str:
+        payload = {
+            "model": model, "messages": self.messages, "prompt": self.prompt,
+            "sampling": dataclasses.asdict(self.sampling), "seed": self.seed, "allowed": self.allowed,
+        }
+        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+@dataclasses.dataclass(frozen=True)
+class Response:
+    text: str
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    finish_reason: str = "stop"  # stop, length, choice (an allowed answer was scored), cached
+    cached: bool = False
+
+
+class BackendError(RuntimeError):
+    """The backend could not answer (after its retries)."""
+
+
+class Backend(Protocol):
+    name: str
+
+    def generate(self, requests: Sequence[Request]) -> list[Response]:
+        """One response per request, in order. Raises BackendError when it cannot answer."""
+        ...

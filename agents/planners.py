@@ -1,0 +1,164 @@
+"""LLM planners: how each turns an agent's text observation into model requests and a command.
+
+A planner is host-side and stateless between calls: what it needs (the decision index of the agent,
+the observation, the menu) comes in a :class:`Decision`. Two stages per decision:
+
+1. `message_request` (optional): CoELA writes a message first and offers it in the menu; RoCo holds
+   `dialog_rounds` rounds of dialogue at the start and sends each message as its action.
+2. `action_request`: the menu answer. CommPARTNR may write `send a message: ...` in the same answer.
+
+JAX planners (heuristic, oracle, random) are not here: they run inside the jitted program
+(:mod:`agents.rollout`) and can fill any seat of a team.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import string
+
+from agents.llm.base import Request, Sampling
+
+PROMPT_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "prompts")
+LLM_PLANNERS = ("react", "roco", "coela", "commpartnr", "llawco")
+JAX_PLANNERS = ("heuristic", "oracle", "random")
+MAX_MESSAGE_CHARS = 300
+
+_ACTION = re.compile(r"(?:^|\n)\s*action\s*:\s*(.*)", re.I | re.S)
+_THOUGHT = re.compile(r"(?:^|\n)\s*thought\s*:\s*(.*?)(?=\n\s*action\s*:|$)", re.I | re.S)
+
+
+def load_template(name: str, prompt_dir: str | None = None) -> string.Template:
+    path = os.path.join(prompt_dir or PROMPT_DIR, name if name.endswith(".txt") else name + ".txt")
+    try:
+        with open(path, encoding="utf-8") as f:
+            return string.Template(f.read())
+    except FileNotFoundError:
+        raise ValueError(f"prompt template {path!r} not found") from None
+
+
+def split_thought(answer: str) -> tuple[str, str]:
+    """(thought, action part) of an answer written as `Thought: ... Action: ...`; else ("", answer)."""
+    m = _ACTION.search(answer or "")
+    if not m:
+        return "", answer or ""
+    t = _THOUGHT.search(answer)
+    return (t.group(1).strip() if t else answer[: m.start()].strip()), m.group(1).strip()
+
+
+def clean_message(text: str) -> str:
+    """A model-written message, bounded and on one line; "" when it says nothing."""
+    text = " ".join((text or "").split())[:MAX_MESSAGE_CHARS].strip().strip('"').strip()
+    return "" if text.lower().rstrip(".") in ("", "nothing", "none", "n/a") else text
+
+
+@dataclasses.dataclass(frozen=True)
+class Decision:
+    episode_id: str
+    agent: int
+    index: int  # how many decisions this agent made before in this episode
+    observation: str  # the rendering, menu included
+    seed: int
+
+
+@dataclasses.dataclass
+class LLMPlanner:
+    """Base: ReAct (no communication; replans when its last action ends)."""
+
+    name: str = "react"
+    sampling: Sampling = Sampling()
+    prompt_dir: str | None = None
+    system_template: str = "system"
+    action_template: str = "react"
+    constrained: bool = False  # send the menu's letters as allowed answers (hf scoring, vLLM `choice`)
+    talks: bool = False  # the menu has an open send-message option
+
+    def __post_init__(self):
+        self._system = load_template(self.system_template, self.prompt_dir).safe_substitute()
+        self._action = load_template(self.action_template, self.prompt_dir)
+
+    def system(self) -> str:
+        return self._system.strip()
+
+    def message_request(self, d: Decision) -> Request | None:
+        return None
+
+    def message_is_action(self, d: Decision) -> bool:
+        """True when the message stage's text is sent as this decision's action (RoCo's dialogue)."""
+        return False
+
+    def menu_has_message(self, d: Decision) -> bool:
+        return self.talks
+
+    def action_request(self, d: Decision, letters: list[str] | None = None) -> Request:
+        user = self._action.safe_substitute(observation=d.observation, agent=d.agent)
+        allowed = tuple(letters) if (self.constrained and letters) else None
+        return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
+                            self.sampling, d.seed, allowed)
+
+
+@dataclasses.dataclass
+class CommPARTNRPlanner(LLMPlanner):
+    """ReAct with a talk action whose message is written in the same generation."""
+
+    name: str = "commpartnr"
+    action_template: str = "commpartnr"
+    talks: bool = True
+
+
+@dataclasses.dataclass
+class CoELAPlanner(LLMPlanner):
+    """Each planning step first writes a message (communication module), then picks an action from a
+    menu that offers sending it."""
+
+    name: str = "coela"
+    action_template: str = "coela_action"
+    message_template: str = "coela_message"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._message = load_template(self.message_template, self.prompt_dir)
+
+    def message_request(self, d: Decision) -> Request | None:
+        user = self._message.safe_substitute(observation=d.observation, agent=d.agent)
+        return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
+                            self.sampling, d.seed + 1)
+
+
+@dataclasses.dataclass
+class RoCoPlanner(LLMPlanner):
+    """Three rounds of dialogue at the start, then acting without talking."""
+
+    name: str = "roco"
+    dialog_template: str = "roco_dialog"
+    dialog_rounds: int = 3
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._dialog = load_template(self.dialog_template, self.prompt_dir)
+
+    def message_is_action(self, d: Decision) -> bool:
+        return d.index < self.dialog_rounds
+
+    def message_request(self, d: Decision) -> Request | None:
+        if not self.message_is_action(d):
+            return None
+        user = self._dialog.safe_substitute(observation=d.observation, agent=d.agent, round=d.index + 1,
+                                            rounds=self.dialog_rounds)
+        return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
+                            self.sampling, d.seed + 1)
+
+
+PLANNER_CLASSES = {"react": LLMPlanner, "commpartnr": CommPARTNRPlanner, "coela": CoELAPlanner,
+                   "roco": RoCoPlanner}
+
+
+def make_planner(name: str, **kwargs) -> LLMPlanner:
+    if name == "llawco":
+        from llawco.inference import LLawCoPlanner
+
+        return LLawCoPlanner(**kwargs)
+    if name not in PLANNER_CLASSES:
+        raise ValueError(f"unknown planner {name!r}; allowed: {', '.join(LLM_PLANNERS + JAX_PLANNERS)}")
+    return PLANNER_CLASSES[name](name=name, **kwargs)
