@@ -13,6 +13,7 @@ depends only on (seed, episode, agent, decision) and the world is batch invarian
 from __future__ import annotations
 
 import dataclasses
+import functools
 import glob
 import hashlib
 import json
@@ -92,11 +93,7 @@ class Harness:
         A = self.params.num_agents
         names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
                       else "heuristic" for i in range(A))
-        policy = rollout.team_policy(names)
-        p = self.params
-        self._reset = jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, p)))
-        self._step = jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, p)))
-        self._jax_actions = jax.jit(jax.vmap(lambda s: policy(None, s, p)))
+        self._reset, self._step, self._jax_actions = _compiled(self.params, names)
 
     def _seat_sampling(self, seat: Seat) -> Sampling:
         over = seat.options.pop("sampling", None) if seat.options else None
@@ -358,6 +355,17 @@ class Harness:
             f.write(f"# {self.config['name']}\n\n{table}\n\nStatuses: {results['statuses']}\n")
         results["table"] = table
         return results
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled(params: T.Params, jax_team: tuple[str, ...]):
+    """Jitted batch reset, decision step and JAX-seat policy, shared by harnesses of the same world."""
+    policy = rollout.team_policy(jax_team)
+    return (
+        jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
+        jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params))),
+        jax.jit(jax.vmap(lambda s: policy(None, s, params))),
+    )
 
 
 def dynamics_params(cfg: dict) -> T.Params:

@@ -50,3 +50,12 @@ def one_spec(eid: str):
 @pytest.fixture(scope="session")
 def test_ids():
     return episodes.split_ids("test", 24)
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory):
+    """A tiny Llama model and tokenizer trained on world text, saved with save_pretrained."""
+    from agents.tiny_model import make_tiny_model
+
+    return make_tiny_model(str(tmp_path_factory.mktemp("tiny-model")), episodes=8, rounds=12, vocab_size=1024,
+                           hidden=64, layers=2)

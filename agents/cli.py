@@ -1,0 +1,80 @@
+"""`agents` command line: evaluate planners, serve a local model, build a tiny model.
+
+    agents eval --config configs/eval/react_tiny.yaml episodes=4 sampling.temperature=0
+    agents serve --model runs/tiny-model --port 8000
+    agents tiny-model --out runs/tiny-model
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _cmd_eval(args) -> int:
+    from agents.config import load_config
+    from agents.harness import Harness
+
+    cfg = load_config(args.config, args.overrides)
+    results = Harness(cfg).run(progress=not args.quiet)
+    print(results["table"])
+    print(f"statuses: {results['statuses']}  ->  {cfg['output']}/results.json")
+    return 0
+
+
+def _cmd_serve(args) -> int:
+    from agents.serve import serve
+
+    serve(args.model, adapter=args.adapter, host=args.host, port=args.port, batch_size=args.batch_size,
+          name=args.name)
+    return 0
+
+
+def _cmd_tiny(args) -> int:
+    from agents.tiny_model import make_tiny_model
+
+    out = make_tiny_model(args.out, episodes=args.episodes, rounds=args.rounds, vocab_size=args.vocab,
+                          hidden=args.hidden, layers=args.layers, seed=args.seed)
+    print(f"saved a tiny model to {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="agents", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    ev = sub.add_parser("eval", help="run planners on a split (resumable)")
+    ev.add_argument("--config", required=True)
+    ev.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
+    ev.add_argument("--quiet", action="store_true")
+    ev.set_defaults(func=_cmd_eval)
+    sv = sub.add_parser("serve", help="serve a local hf model over an OpenAI-compatible API")
+    sv.add_argument("--model", required=True)
+    sv.add_argument("--adapter", default=None)
+    sv.add_argument("--host", default="127.0.0.1")
+    sv.add_argument("--port", type=int, default=8000)
+    sv.add_argument("--batch-size", type=int, default=16)
+    sv.add_argument("--name", default=None)
+    sv.set_defaults(func=_cmd_serve)
+    tm = sub.add_parser("tiny-model", help="train a tokenizer on world text and save a tiny Llama model")
+    tm.add_argument("--out", default="runs/tiny-model")
+    tm.add_argument("--episodes", type=int, default=32)
+    tm.add_argument("--rounds", type=int, default=30)
+    tm.add_argument("--vocab", type=int, default=2048)
+    tm.add_argument("--hidden", type=int, default=128)
+    tm.add_argument("--layers", type=int, default=4)
+    tm.add_argument("--seed", type=int, default=0)
+    tm.set_defaults(func=_cmd_tiny)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""The evaluation harness end to end: every planner, traces, results, resume, backends over HTTP."""
+
+import json
+import re
+import threading
+
+import pytest
+
+from agents.config import apply_overrides, load_config, validate_eval_config
+from agents.harness import Harness
+from agents.llm.base import BackendError
+from agents.llm.hf import HFBackend
+from agents.llm.scripted import ScriptedBackend
+from agents.serve import make_server
+
+WORLD = {"max_frames": 600}  # short episodes: every harness test shares this world (one compile)
+
+
+def smart(request):
+    """A scripted model: grasp the first object on offer, else go to a room; CoELA/RoCo talk."""
+    text = request.messages[-1][1]
+    if text.rstrip().endswith("Message:"):
+        return "I will search the rooms on the left."
+    first = "frame 0/" in text
+    ready = re.findall(r"^([A-Z]+)\. send a message: (?!<your message>)", text, re.M)
+    if first and ready:
+        return ready[0]
+    if first and "send a message: <your message>" in text:
+        return "send a message: hello partner"
+    grasp = re.findall(r"^([A-Z]+)\. go grasp", text, re.M)
+    if grasp:
+        return f"Thought: take it.\nAction: {grasp[0]}"
+    return "A"
+
+
+def config(tmp_path, planner, episodes=3, **extra):
+    cfg = {"name": planner, "split": "tdw24-test", "episodes": episodes, "batch_size": 2, "style": "compact",
+           "agents": [{"planner": planner, "backend": "m"}, {"planner": "heuristic"}], "world": WORLD,
+           "output": str(tmp_path / planner), "sampling": {"temperature": 0.0, "max_tokens": 4}}
+    cfg.update(extra)
+    return cfg
+
+
+@pytest.mark.parametrize("planner", ["react", "roco", "coela", "commpartnr"])
+def test_every_planner_end_to_end_with_scripted_backend(tmp_path, planner):
+    backend = ScriptedBackend(smart)
+    results = Harness(config(tmp_path, planner), {"m": backend}).run(progress=False)
+    assert sum(results["statuses"].values()) == 3
+    assert "| " + planner + "+heuristic | Total | 3 |" in results["table"]
+    recs = [json.loads(line) for f in sorted((tmp_path / planner).glob("traces-*.jsonl")) for line in open(f)]
+    assert len(recs) == 3
+    rec = recs[0]
+    assert rec["schema"] == 1 and rec["team"] == [planner, "heuristic"] and rec["status"] in ("completed", "frame_limit")
+    llm = [d for d in rec["decisions"] if d["agent"] == 0]
+    assert llm and all(d["prompt"] and d["parse_status"] for d in llm)
+    assert any(d.get("result") for d in llm)
+    if planner in ("roco", "coela", "commpartnr"):
+        assert results["summary"]["Total"]["messages"]["mean"] > 0
+    if planner == "roco":
+        assert [d["command"]["skill"] for d in llm[:3]] == ["send_message"] * 3
+    results_json = json.loads((tmp_path / planner / "results.json").read_text())
+    assert results_json["config_hash"] and results_json["packages"]["jax"]
+    assert (tmp_path / planner / "results.md").read_text().startswith(f"# {planner}")
+
+
+def test_parse_failures_are_reasked_then_fall_back_and_counted(tmp_path):
+    backend = ScriptedBackend(lambda r: "I refuse to choose.")
+    results = Harness(config(tmp_path, "react", episodes=2), {"m": backend}).run(progress=False)
+    rec = json.loads(next((tmp_path / "react").glob("traces-*.jsonl")).read_text().splitlines()[0])
+    d = next(d for d in rec["decisions"] if d["agent"] == 0)
+    assert d["fallback"] and d["reasks"] == 1 and d["command"]["skill"] == "explore"
+    assert results["summary"]["Total"]["parse_failures"]["mean"] > 0
+
+
+class Flaky:
+    """Scripted, but fails (as a backend error) from call `fail_at` on, until revived."""
+
+    def __init__(self, fail_at):
+        self.inner, self.fail_at, self.calls, self.name = ScriptedBackend(smart), fail_at, 0, "flaky"
+
+    def generate(self, requests):
+        self.calls += 1
+        if self.fail_at is not None and self.calls >= self.fail_at:
+            raise BackendError("server gone")
+        return self.inner.generate(requests)
+
+
+def test_resume_after_backend_errors_equals_an_uninterrupted_run(tmp_path):
+    ref = Harness(config(tmp_path, "react", episodes=4, output=str(tmp_path / "ref")), {"m": Flaky(None)}).run(False)
+    cfg = config(tmp_path, "react", episodes=4, output=str(tmp_path / "run"))
+    first = Harness(cfg, {"m": Flaky(fail_at=15)}).run(progress=False)
+    assert first["statuses"]["backend_error"] > 0
+    again = Harness(cfg, {"m": Flaky(None)}).run(progress=False)
+    assert again["statuses"]["backend_error"] == 0
+    assert again["summary"] == ref["summary"]
+    strip = lambda eps: sorted((e["episode_id"], e["delivered"], e["frames"], e["decisions"]) for e in eps)  # noqa: E731
+    assert strip(again["episodes"]) == strip(ref["episodes"])
+    # A third run has nothing left to do and writes no new shard.
+    shards = len(list((tmp_path / "run").glob("traces-*.jsonl")))
+    Harness(cfg, {"m": Flaky(fail_at=1)}).run(progress=False)
+    assert len(list((tmp_path / "run").glob("traces-*.jsonl"))) == shards
+
+
+def test_other_configs_refuse_to_mix(tmp_path):
+    cfg = config(tmp_path, "react", episodes=1)
+    Harness(cfg, {"m": ScriptedBackend(smart)}).run(progress=False)
+    other = dict(cfg, seed=5)
+    with pytest.raises(ValueError, match="another configuration"):
+        Harness(other, {"m": ScriptedBackend(smart)}).run(progress=False)
+
+
+def test_tiny_hf_model_plays_through_the_harness(tmp_path, tiny_model):
+    backend = HFBackend(tiny_model, batch_size=8)
+    for planner in ("react", "coela"):
+        results = Harness(config(tmp_path, planner, episodes=2), {"m": backend}).run(progress=False)
+        assert sum(results["statuses"].values()) == 2
+        assert results["summary"]["Total"]["tokens"]["mean"] > 0
+
+
+def test_openai_backend_against_agents_serve_with_a_server_stopped_mid_run(tmp_path, tiny_model):
+    from agents.llm.openai_backend import OpenAIBackend
+
+    hf = HFBackend(tiny_model, batch_size=8)
+    srv = make_server(hf, port=0, model_name="tiny")
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    url = f"http://127.0.0.1:{srv.server_address[1]}/v1"
+    remote = OpenAIBackend("tiny", url, timeout=10, max_retries=2, backoff=0.01)
+
+    class StopsMidRun:
+        name = "remote"
+        calls = 0
+
+        def generate(self, requests):
+            self.calls += 1
+            if self.calls == 6:
+                srv.shutdown()
+                srv.server_close()
+            return remote.generate(requests)
+
+    ref = Harness(config(tmp_path, "react", episodes=3, output=str(tmp_path / "ref")), {"m": hf}).run(False)
+    cfg = config(tmp_path, "react", episodes=3, output=str(tmp_path / "remote"))
+    first = Harness(cfg, {"m": StopsMidRun()}).run(progress=False)
+    assert first["statuses"]["backend_error"] > 0
+    srv2 = make_server(hf, port=0, model_name="tiny")
+    threading.Thread(target=srv2.serve_forever, daemon=True).start()
+    remote2 = OpenAIBackend("tiny", f"http://127.0.0.1:{srv2.server_address[1]}/v1", timeout=10)
+    again = Harness(cfg, {"m": remote2}).run(progress=False)
+    srv2.shutdown()
+    srv2.server_close()
+    assert again["statuses"]["backend_error"] == 0
+    assert again["summary"]["Total"]["transport_rate"] == ref["summary"]["Total"]["transport_rate"]
+    assert again["summary"]["Total"]["decisions"] == ref["summary"]["Total"]["decisions"]
+
+
+def test_config_errors_name_the_field(tmp_path):
+    with pytest.raises(ValueError, match="agents.0.planner must be one of react"):
+        validate_eval_config({"agents": [{"planner": "gpt"}]})
+    with pytest.raises(ValueError, match="unknown config key"):
+        validate_eval_config({"bogus": 1})
+    with pytest.raises(ValueError, match="style must be one of full, compact"):
+        validate_eval_config({"style": "tiny"})
+    with pytest.raises(ValueError, match="names backend 'nope'"):
+        Harness({"agents": [{"planner": "react", "backend": "nope"}], "output": str(tmp_path)}, {})
+    cfg = apply_overrides({"agents": [{"planner": "react"}], "sampling": {"temperature": 0.7}},
+                          ["agents.0.planner=coela", "sampling.temperature=0", "world.max_frames=100"])
+    assert cfg["agents"][0]["planner"] == "coela" and cfg["sampling"]["temperature"] == 0
+    assert cfg["world"] == {"max_frames": 100}
+
+
+def test_shipped_configs_load():
+    import glob
+
+    for path in glob.glob("configs/eval/*.yaml"):
+        cfg = load_config(path)
+        assert cfg["agents"]
