@@ -213,10 +213,12 @@ class Harness:
                 ep, tr = host.episode(e), traces[e]
                 planner = self.planners[self.seat_of(a)]
                 index = tr["count"][a]
-                base = build_menu(ep, a, allow_message=False)
-                d = Decision(tr["episode_id"], a, index, render(ep, a, self.params, base, self.style),
+                staged = planner.has_message_stage(index)
+                # Without a message stage the final menu is known now: render once.
+                menu = build_menu(ep, a, allow_message=not staged and planner.talks)
+                d = Decision(tr["episode_id"], a, index, render(ep, a, self.params, menu, self.style),
                              _seed(self.config["seed"], tr["episode_id"], a, index))
-                ctx[e, a] = {"ep": ep, "planner": planner, "decision": d, "message": None}
+                ctx[e, a] = {"ep": ep, "planner": planner, "decision": d, "menu": menu, "staged": staged}
                 # Record the outcome of this agent's previous skill (it just ended).
                 if tr["decisions"] and index > 0:
                     for rec in reversed(tr["decisions"]):
@@ -236,11 +238,12 @@ class Harness:
                 c["command"] = Command(T.Skill.SEND_MESSAGE, text=text) if text else DEFAULT_ACTIONS["wait"]
                 c["status"], c["answer"] = ("ok" if text else "empty_message"), c.get("message_raw", "")
                 continue
-            msg = clean_message(c.get("message_raw", "")) if "message_raw" in c else None
-            allow = planner.menu_has_message(d) or bool(msg)
-            menu = build_menu(c["ep"], a, allow_message=allow, message=msg or None)
-            c["menu"] = menu
-            c["decision"] = d = dataclasses.replace(d, observation=render(c["ep"], a, self.params, menu, self.style))
+            if c["staged"]:
+                msg = clean_message(c.get("message_raw", ""))
+                allow = planner.menu_has_message(d) or bool(msg)
+                menu = build_menu(c["ep"], a, allow_message=allow, message=msg or None)
+                c["menu"] = menu
+                c["decision"] = d = dataclasses.replace(d, observation=render(c["ep"], a, self.params, menu, self.style))
             stage2.append(((e, a), planner.action_request(d, [o.letter for o in menu])))
         tokens += self._ask(stage2, ctx, "action")
         # Parse, re-ask the failures once, then fall back.

@@ -84,6 +84,10 @@ class LLMPlanner:
     def message_request(self, d: Decision) -> Request | None:
         return None
 
+    def has_message_stage(self, index: int) -> bool:
+        """Whether decision number `index` starts with a message request."""
+        return False
+
     def message_is_action(self, d: Decision) -> bool:
         """True when the message stage's text is sent as this decision's action (RoCo's dialogue)."""
         return False
@@ -120,6 +124,9 @@ class CoELAPlanner(LLMPlanner):
         super().__post_init__()
         self._message = load_template(self.message_template, self.prompt_dir)
 
+    def has_message_stage(self, index: int) -> bool:
+        return True
+
     def message_request(self, d: Decision) -> Request | None:
         user = self._message.safe_substitute(observation=d.observation, agent=d.agent)
         return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
@@ -140,6 +147,9 @@ class RoCoPlanner(LLMPlanner):
 
     def message_is_action(self, d: Decision) -> bool:
         return d.index < self.dialog_rounds
+
+    def has_message_stage(self, index: int) -> bool:
+        return index < self.dialog_rounds
 
     def message_request(self, d: Decision) -> Request | None:
         if not self.message_is_action(d):

@@ -103,12 +103,13 @@ class HFBackend:
                                  cache=past, use_cache=True, logits_to_keep=1)
             past = outputs.cache
             logits = outputs.logits[:, -1, :].float().cpu()
+            greedy = torch.argmax(logits, -1).tolist()  # one call for all greedy rows
             next_tokens = []
             for row in range(n):
                 if finished[row]:
                     next_tokens.append(pad)
                     continue
-                tok = self._pick(logits[row], temps[row], top_ps[row], gens[row])
+                tok = greedy[row] if temps[row] == 0.0 else self._pick(logits[row], temps[row], top_ps[row], gens[row])
                 if tok in self.stop_ids:
                     finished[row], reasons[row] = True, "stop"
                 else:
