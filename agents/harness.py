@@ -158,6 +158,8 @@ class Harness:
             deciding = host.needs_decision() & live[:, None]
             jax_act = jax.device_get(self._jax_actions(state)) if self.jax_seats else None
             commands: dict[tuple[int, int], Command] = {}
+            if jax_act is not None:
+                self._record_jax(host, deciding, jax_act, traces)
             try:
                 n_tok = self._decide(host, deciding, traces, commands)
             except BackendError as err:
@@ -219,12 +221,7 @@ class Harness:
                 d = Decision(tr["episode_id"], a, index, render(ep, a, self.params, menu, self.style),
                              _seed(self.config["seed"], tr["episode_id"], a, index))
                 ctx[e, a] = {"ep": ep, "planner": planner, "decision": d, "menu": menu, "staged": staged}
-                # Record the outcome of this agent's previous skill (it just ended).
-                if tr["decisions"] and index > 0:
-                    for rec in reversed(tr["decisions"]):
-                        if rec["agent"] == a:
-                            rec["result"] = T.Outcome(int(host.arrays["outcome"][e, a])).name.lower()
-                            break
+                self._close_previous(tr, host, e, a)
         # Stage 1: messages (CoELA, RoCo's opening dialogue).
         stage1 = [(k, c["planner"].message_request(c["decision"])) for k, c in ctx.items()]
         stage1 = [(k, r) for k, r in stage1 if r is not None]
@@ -278,15 +275,44 @@ class Harness:
             tr["llm_calls"] += 1 + (c.get("message_raw") is not None) + c.get("reasks", 0)
             rec = {
                 "agent": a, "frame": int(host.arrays["frame"][e]), "index": c["decision"].index,
+                "planner": self.seats[self.seat_of(a)].planner,
                 "prompt": c["decision"].observation if self.config["trace_prompts"] else None,
                 "message_raw": c.get("message_raw"), "raw": c.get("answer"), "thought": c.get("thought", ""),
                 "command": {"skill": T.Skill(cmd.skill).name.lower(), "arg0": cmd.arg0, "arg1": cmd.arg1,
                             "text": cmd.text},
                 "parse_status": c.get("status"), "reasks": c.get("reasks", 0), "fallback": c.get("fallback", False),
+                # Ground truth at the decision, for analysts that may read what the simulator knows.
+                "truth": truth_at(host, e, a),
             }
             tr["decisions"].append(rec)
             tr["count"][a] += 1
         return tokens
+
+    def _record_jax(self, host: HostBatch, deciding: np.ndarray, jax_act, traces: list[dict]) -> None:
+        """Trace the decisions of JAX seats too, so that both agents' action histories are complete."""
+        for e, a in zip(*deciding.nonzero()):
+            e, a = int(e), int(a)
+            if self.seat_of(a) not in self.jax_seats:
+                continue
+            tr = traces[e]
+            self._close_previous(tr, host, e, a)
+            skill = int(jax_act.skill[e, a])
+            tr["decisions"].append({
+                "agent": a, "frame": int(host.arrays["frame"][e]), "index": tr["count"][a],
+                "planner": self.seats[self.seat_of(a)].planner,
+                "command": {"skill": T.Skill(skill).name.lower() if 0 <= skill < T.NUM_SKILLS else "invalid",
+                            "arg0": int(jax_act.arg0[e, a]), "arg1": int(jax_act.arg1[e, a]), "text": ""},
+                "truth": truth_at(host, e, a),
+            })
+            tr["count"][a] += 1
+
+    @staticmethod
+    def _close_previous(tr: dict, host: HostBatch, e: int, a: int) -> None:
+        """Record the outcome of agent a's previous skill (it just ended) on its last decision."""
+        for rec in reversed(tr["decisions"]):
+            if rec["agent"] == a:
+                rec["result"] = T.Outcome(int(host.arrays["outcome"][e, a])).name.lower()
+                break
 
     def _ask(self, items, ctx, stage: str) -> int:
         """Send requests grouped by backend; store answers in ctx. Returns tokens used."""
@@ -358,6 +384,19 @@ class Harness:
             f.write(f"# {self.config['name']}\n\n{table}\n\nStatuses: {results['statuses']}\n")
         results["table"] = table
         return results
+
+
+def truth_at(host: HostBatch, e: int, a: int) -> dict:
+    """What the simulator knows at a decision: the agent's room, how many targets it carries (container
+    contents included), how many are delivered, and how many rooms it has fully explored."""
+    arr = host.arrays
+    hands = arr["hands"][e, a]
+    held = [int(h) for h in hands if h >= 0]
+    carrying = sum(1 for h in held if not arr["obj_is_container"][e, h])
+    carrying += sum(int((arr["obj_in"][e] == h).sum()) for h in held if arr["obj_is_container"][e, h])
+    delivered = int((arr["obj_delivered"][e] & ~arr["obj_is_container"][e]).sum())
+    return {"room": int(arr["agent_room"][e, a]), "carrying": carrying, "delivered": delivered,
+            "explored": int((arr["room_status"][e, a] == T.RoomStatus.ALL).sum())}
 
 
 @functools.lru_cache(maxsize=16)

@@ -72,67 +72,78 @@ class HFBackend:
         return out
 
     # -- decoding
-    @torch.no_grad()
     def _generate(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
-        n = len(prompts)
+        if all(r.sampling.greedy for r in requests):
+            return self._generate_greedy(prompts, requests)
+        return self._generate_sampled(prompts, requests)
+
+    def _padded(self, prompts: list[list[int]]):
         width = max(len(p) for p in prompts)
-        pad = self.tokenizer.pad_token_id
-        ids = torch.full((n, width), pad, dtype=torch.long)
-        mask = torch.zeros((n, width), dtype=torch.long)
+        ids = torch.full((len(prompts), width), self.tokenizer.pad_token_id, dtype=torch.long)
+        mask = torch.zeros((len(prompts), width), dtype=torch.long)
         for row, p in enumerate(prompts):
             ids[row, width - len(p):] = torch.tensor(p)
             mask[row, width - len(p):] = 1
-        ids, mask = ids.to(self.device), mask.to(self.device)
-        max_new = max(r.sampling.max_tokens for r in requests)
-        gens = []
-        for r in requests:
-            g = torch.Generator(device="cpu")
-            g.manual_seed(int(r.seed) if r.seed is not None else 0)
-            gens.append(g)
-        temps = [r.sampling.temperature for r in requests]
-        top_ps = [r.sampling.top_p for r in requests]
-        limits = [r.sampling.max_tokens for r in requests]
+        return ids.to(self.device), mask.to(self.device)
+
+    def _finish(self, tokens: list[int], request: Request, prompt_len: int) -> Response:
+        """Cut at the first stop token and stop string."""
+        reason = "length"
+        for k, tok in enumerate(tokens):
+            if tok in self.stop_ids:
+                tokens, reason = tokens[:k], "stop"
+                break
+        tokens = tokens[: request.sampling.max_tokens]
+        text = self.tokenizer.decode(tokens, skip_special_tokens=True)
+        for s in request.sampling.stop:
+            at = text.find(s)
+            if at >= 0:
+                text, reason = text[:at], "stop"
+        return Response(text, prompt_len, len(tokens), reason)
+
+    @torch.no_grad()
+    def _generate_greedy(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
+        """Greedy rows through `generate` (its batched decoding is the fast path)."""
+        ids, mask = self._padded(prompts)
+        out = self.model.generate(
+            input_ids=ids, attention_mask=mask, do_sample=False, max_new_tokens=max(r.sampling.max_tokens for r in requests),
+            eos_token_id=sorted(self.stop_ids), pad_token_id=self.tokenizer.pad_token_id,
+        )
+        new = out[:, ids.shape[1]:].tolist()
+        return [self._finish(toks, r, len(p)) for toks, r, p in zip(new, requests, prompts)]
+
+    @torch.no_grad()
+    def _generate_sampled(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
+        """Our own decoding loop: each row samples from its own generator, seeded by its request."""
+        n, pad = len(prompts), self.tokenizer.pad_token_id
+        ids, mask = self._padded(prompts)
+        gens = [torch.Generator(device="cpu").manual_seed(int(r.seed) if r.seed is not None else 0) for r in requests]
         produced: list[list[int]] = [[] for _ in range(n)]
         finished = [False] * n
-        reasons = ["length"] * n
-        past = None
-        step_ids, step_mask = ids, mask
+        past, step_ids = None, ids
         position = (mask.cumsum(-1) - 1).clamp(min=0)
-        for t in range(max_new):
-            outputs = self.model(input_ids=step_ids, attention_mask=step_mask, position_ids=position,
+        for _ in range(max(r.sampling.max_tokens for r in requests)):
+            outputs = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position,
                                  cache=past, use_cache=True, logits_to_keep=1)
             past = outputs.cache
             logits = outputs.logits[:, -1, :].float().cpu()
             greedy = torch.argmax(logits, -1).tolist()  # one call for all greedy rows
             next_tokens = []
-            for row in range(n):
+            for row, r in enumerate(requests):
                 if finished[row]:
                     next_tokens.append(pad)
                     continue
-                tok = greedy[row] if temps[row] == 0.0 else self._pick(logits[row], temps[row], top_ps[row], gens[row])
-                if tok in self.stop_ids:
-                    finished[row], reasons[row] = True, "stop"
-                else:
-                    produced[row].append(tok)
-                    if len(produced[row]) >= limits[row]:
-                        finished[row] = True
+                s = r.sampling
+                tok = greedy[row] if s.greedy else self._pick(logits[row], s.temperature, s.top_p, gens[row])
+                produced[row].append(tok)
+                finished[row] = tok in self.stop_ids or len(produced[row]) >= s.max_tokens
                 next_tokens.append(tok)
             if all(finished):
                 break
             step_ids = torch.tensor(next_tokens, dtype=torch.long, device=self.device)[:, None]
             mask = torch.cat([mask, torch.ones((n, 1), dtype=torch.long, device=self.device)], 1)
-            step_mask = mask
             position = position[:, -1:] + 1
-        out = []
-        for row, r in enumerate(requests):
-            text = self.tokenizer.decode(produced[row], skip_special_tokens=True)
-            reason = reasons[row]
-            for s in r.sampling.stop:
-                at = text.find(s)
-                if at >= 0:
-                    text, reason = text[:at], "stop"
-            out.append(Response(text, len(prompts[row]), len(produced[row]), reason))
-        return out
+        return [self._finish(toks, r, len(p)) for toks, r, p in zip(produced, requests, prompts)]
 
     @staticmethod
     def _pick(logits: torch.Tensor, temperature: float, top_p: float, gen: torch.Generator) -> int:
