@@ -27,6 +27,7 @@ DEFAULTS: dict[str, Any] = {
     "default_action": "explore",
     "max_invalid": 100,
     "trace_prompts": True,
+    "trace_jax_prompts": False,
     "world": {},
     "prompt_dir": None,
     "output": "runs/eval",

@@ -297,9 +297,13 @@ class Harness:
             tr = traces[e]
             self._close_previous(tr, host, e, a)
             skill = int(jax_act.skill[e, a])
+            prompt = None
+            if self.config["trace_jax_prompts"]:  # observations for behaviour cloning and the law pipeline
+                ep = host.episode(e)
+                prompt = render(ep, a, self.params, build_menu(ep, a, allow_message=False), self.style)
             tr["decisions"].append({
                 "agent": a, "frame": int(host.arrays["frame"][e]), "index": tr["count"][a],
-                "planner": self.seats[self.seat_of(a)].planner,
+                "planner": self.seats[self.seat_of(a)].planner, "prompt": prompt,
                 "command": {"skill": T.Skill(skill).name.lower() if 0 <= skill < T.NUM_SKILLS else "invalid",
                             "arg0": int(jax_act.arg0[e, a]), "arg1": int(jax_act.arg1[e, a]), "text": ""},
                 "truth": truth_at(host, e, a),

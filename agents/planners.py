@@ -21,7 +21,7 @@ import string
 from agents.llm.base import Request, Sampling
 
 PROMPT_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "prompts")
-LLM_PLANNERS = ("react", "roco", "coela", "commpartnr")
+LLM_PLANNERS = ("react", "roco", "coela", "commpartnr", "llawco")
 JAX_PLANNERS = ("heuristic", "oracle", "random")
 MAX_MESSAGE_CHARS = 300
 
@@ -165,6 +165,10 @@ PLANNER_CLASSES = {"react": LLMPlanner, "commpartnr": CommPARTNRPlanner, "coela"
 
 
 def make_planner(name: str, **kwargs) -> LLMPlanner:
+    if name == "llawco":
+        from llawco.inference import LLawCoPlanner
+
+        return LLawCoPlanner(**kwargs)
     if name not in PLANNER_CLASSES:
         raise ValueError(f"unknown planner {name!r}; allowed: {', '.join(LLM_PLANNERS + JAX_PLANNERS)}")
     return PLANNER_CLASSES[name](name=name, **kwargs)

@@ -1,0 +1,38 @@
+"""`llawco` command line: the whole chain, or one stage at a time.
+
+    llawco run --config configs/llawco/cpu_demo.yaml
+    llawco analyze --config ...   llawco laws --config ...   llawco select --config ...
+    llawco reflect --config ...   llawco sft --config ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+STAGES = ("analyze", "laws", "select", "reflect", "sft")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from llawco.pipeline import load_pipeline_config, run
+
+    p = argparse.ArgumentParser(prog="llawco", description=__doc__.splitlines()[0])
+    p.add_argument("command", choices=("run",) + STAGES)
+    p.add_argument("--config", required=True)
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
+    args = p.parse_args(argv)
+    try:
+        cfg = load_pipeline_config(args.config, args.overrides)
+        stages = None if args.command == "run" else (args.command,)
+        report = run(cfg, stages)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for stage, what in report.items():
+        print(f"{stage}: {what if isinstance(what, str) else json.dumps(what)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
