@@ -1,0 +1,193 @@
+"""The law pipeline: law files, tolerant law parsing, stages with scripted analysts, SFT, the whole chain."""
+
+import json
+import os
+import warnings
+
+import pytest
+import torch
+import yaml
+
+from agents.llm.scripted import ScriptedBackend
+from llawco import stages
+from llawco.analysts import LLMAnalyst, RulesAnalyst, detect_patterns
+from llawco.laws import Law, LawWarning, cited_law, load_laws, parse_laws, save_laws
+
+LAWS = [Law("Prioritize Containers", "Fetch a container first."), Law("Divide the Rooms", "Split the rooms.")]
+
+
+def test_law_file_round_trip_and_errors(tmp_path):
+    path = tmp_path / "laws.yaml"
+    save_laws(str(path), [Law("A Law", "Do it.", ("ep1",))])
+    assert load_laws(str(path)) == [Law("A Law", "Do it.", ("ep1",))]
+    for text, msg in [("", "non-empty list"), ("laws: []", "non-empty list"), ("laws: [{name: x}]", "'description'"),
+                      ("laws: [ {", "not valid YAML"),
+                      ("laws: [{name: a, description: b}, {name: A, description: c}]", "duplicate law name")]:
+        path.write_text(text)
+        with pytest.raises(ValueError, match=msg):
+            load_laws(str(path))
+    with pytest.raises(ValueError, match="does not exist"):
+        load_laws(str(tmp_path / "missing.yaml"))
+
+
+@pytest.mark.parametrize("answer,names,repairs", [
+    ('{"Plan First": "Make a plan.", "Talk": "Say what you do."}', ["Plan First", "Talk"], 0),
+    ('```json\n{"Plan First": "Make a plan."}\n```', ["Plan First"], 1),
+    ('Sure! Here are the laws: {"Plan First": "Make a plan."} Hope it helps.', ["Plan First"], 1),
+    ('{"A": "1", "B": "2", "C": "3", "D": "4"}', ["A", "B", "C"], 1),
+    ('[{"name": "A", "description": "1"}, {"name": "A", "description": "2"}]', ["A"], 1),
+])
+def test_parse_laws_repairs_with_warnings(answer, names, repairs):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", LawWarning)
+        laws = parse_laws(answer, 3)
+    assert [l.name for l in laws] == names
+    assert len([w for w in caught if issubclass(w.category, LawWarning)]) == repairs
+
+
+def test_parse_laws_refuses_nothing_usable():
+    for bad in ("no json here", "{}", '{"A": ""}', ""):
+        with pytest.raises(ValueError, match="no usable laws"):
+            parse_laws(bad, 5)
+
+
+def test_a_thought_must_cite_exactly_one_law():
+    assert cited_law("By Divide the Rooms I go left.", LAWS).name == "Divide the Rooms"
+    assert cited_law("No law here.", LAWS) is None
+    assert cited_law("Prioritize Containers and Divide the Rooms.", LAWS) is None
+    assert cited_law("divide the rooms (wrong case)", LAWS) is None
+
+
+@pytest.fixture(scope="module")
+def traces(tmp_path_factory):
+    """Heuristic traces with prompts, short episodes (600 frames), from the real harness."""
+    from agents.harness import Harness
+
+    out = str(tmp_path_factory.mktemp("traces"))
+    cfg = {"name": "collect", "split": "tdw24-train", "episodes": 6, "batch_size": 6, "style": "compact",
+           "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
+           "world": {"max_frames": 600}, "output": out}
+    Harness(cfg, {}).run(progress=False)
+    return out
+
+
+def test_rules_analyst_reads_ground_truth(traces):
+    from llawco.traces import load_records
+
+    recs = load_records(traces)
+    patterns = [detect_patterns(r) for r in recs]
+    assert any(patterns)
+    reason = RulesAnalyst().failure_reason(recs[0])
+    assert reason.startswith("The episode failed because") or "ran out of time" in reason
+
+
+def test_stages_with_a_scripted_llm_analyst(tmp_path, traces):
+    answers = {"Reason:": "Both robots explored the same room.",
+               "Laws (JSON):": '```json\n{"Divide the Rooms": "Split the rooms.", "Talk": "Say your plan."}\n```',
+               "Answer:": "yes, they split the work."}
+    calls = {"reflect": 0}
+
+    def fn(request):
+        text = request.messages[-1][1]
+        if text.rstrip().endswith("Thought:"):
+            calls["reflect"] += 1
+            # Every other thought cites no law: it is regenerated once, and when that fails too, dropped.
+            return "I follow Divide the Rooms here." if calls["reflect"] % 3 else "I just do it."
+        return next(v for k, v in answers.items() if text.rstrip().endswith(k))
+
+    analyst = LLMAnalyst(ScriptedBackend(fn))
+    n = stages.analyze(traces, str(tmp_path / "reasons.jsonl"), analyst, tau=0.3)
+    assert n > 0
+    rows = stages.read_jsonl(str(tmp_path / "reasons.jsonl"))
+    assert rows[0]["reason"] == "Both robots explored the same room."
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LawWarning)
+        laws = stages.summarize(str(tmp_path / "reasons.jsonl"), str(tmp_path / "laws.yaml"), analyst, k=5)
+    assert [l.name for l in laws] == ["Divide the Rooms", "Talk"]
+    assert set(load_laws(str(tmp_path / "laws.yaml"))[0].provenance) == {r["episode_id"] for r in rows}
+    kept = stages.select(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), analyst, tau=0.3)
+    assert kept >= 1
+    counts = stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"),
+                            str(tmp_path / "sft.jsonl"), analyst, "SYSTEM")
+    assert counts["examples"] > 0 and counts["regenerated"] > 0
+    sft = stages.read_jsonl(str(tmp_path / "sft.jsonl"))
+    assert all(r["law"] == "Divide the Rooms" for r in sft)
+    msg = sft[0]["messages"]
+    assert [m["role"] for m in msg] == ["system", "user", "assistant"]
+    assert "Divide the Rooms: Split the rooms." in msg[1]["content"]
+    assert msg[2]["content"].startswith("Thought: ") and "\nAction: " in msg[2]["content"]
+
+
+def test_summarize_without_json_is_a_clear_error(tmp_path):
+    (tmp_path / "reasons.jsonl").write_text(json.dumps({"episode_id": "e", "rho": 0.1, "reason": "slow"}) + "\n")
+    analyst = LLMAnalyst(ScriptedBackend(lambda r: "I cannot help with that."))
+    with pytest.raises(ValueError, match="no usable laws"):
+        stages.summarize(str(tmp_path / "reasons.jsonl"), str(tmp_path / "laws.yaml"), analyst, k=5)
+
+
+def test_loss_mask_covers_the_answer_and_its_end_token(tiny_model):
+    from transformers import AutoTokenizer
+
+    from llawco.sft import IGNORE, tokenize_example
+
+    tok = AutoTokenizer.from_pretrained(tiny_model)
+    msgs = [{"role": "system", "content": "S"}, {"role": "user", "content": "obs"},
+            {"role": "assistant", "content": "Thought: ok\nAction: B"}]
+    ex = tokenize_example(tok, msgs, 512)
+    trained = [t for t, l in zip(ex["input_ids"], ex["labels"]) if l != IGNORE]
+    assert tok.decode(trained) == "Thought: ok\nAction: B<|im_end|>"
+    end = tok.convert_tokens_to_ids("<|im_end|>")
+    assert trained[-1] == end
+    prompt_len = len(tok.apply_chat_template(msgs[:-1], add_generation_prompt=True, tokenize=True, return_dict=True)["input_ids"])
+    assert all(l == IGNORE for l in ex["labels"][:prompt_len])
+
+
+def test_sft_adapter_save_reload_and_merge_give_the_same_logits(tmp_path, tiny_model):
+    from peft import PeftModel
+    from transformers import AutoModelForCausalLM
+
+    from llawco.sft import SFTConfig, train
+
+    data = tmp_path / "sft.jsonl"
+    row = {"messages": [{"role": "user", "content": "go"}, {"role": "assistant", "content": "Thought: Law X\nAction: A"}]}
+    data.write_text("\n".join(json.dumps(row) for _ in range(8)) + "\n")
+    adapter = train(SFTConfig(model=tiny_model, data=str(data), output=str(tmp_path / "out"), max_steps=3,
+                              batch_size=4, merge=True, learning_rate=1e-2))
+    ids = torch.tensor([[5, 6, 7, 8]])
+    base = AutoModelForCausalLM.from_pretrained(tiny_model)
+    base_logits = base(ids).logits
+    tuned = PeftModel.from_pretrained(base, adapter).eval()
+    merged = AutoModelForCausalLM.from_pretrained(str(tmp_path / "out" / "merged")).eval()
+    with torch.no_grad():
+        a, b = tuned(ids).logits, merged(ids).logits
+    assert torch.allclose(a, b, atol=1e-4)
+    assert not torch.allclose(a, base_logits, atol=1e-4)  # training changed something
+
+
+def test_whole_chain_on_a_tiny_config_and_resume(tmp_path, tiny_model):
+    from llawco.pipeline import load_pipeline_config, run
+
+    collect = {"name": "c", "split": "tdw24-train", "episodes": 6, "batch_size": 6, "style": "compact",
+               "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
+               "world": {"max_frames": 600}}
+    evaluate = {"name": "e", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
+                "agents": [{"planner": "llawco", "backend": "m"}, {"planner": "heuristic"}],
+                "backends": {"m": {"type": "hf", "model": tiny_model}}, "world": {"max_frames": 600},
+                "sampling": {"temperature": 0.0, "max_tokens": 8}}
+    for name, data in (("collect.yaml", collect), ("eval.yaml", evaluate)):
+        (tmp_path / name).write_text(yaml.safe_dump(data))
+    pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "collect": {"config": str(tmp_path / "collect.yaml")},
+            "tau": 0.3, "k": 3, "analyst": {"kind": "rules", "max_break_rate": 1.0},
+            "sft": {"model": tiny_model, "max_steps": 2, "batch_size": 4, "max_length": 1024},
+            "eval": {"config": str(tmp_path / "eval.yaml")}}
+    (tmp_path / "pipe.yaml").write_text(yaml.safe_dump(pipe))
+    cfg = load_pipeline_config(str(tmp_path / "pipe.yaml"))
+    first = run(cfg)
+    assert first["analyze"] == first["laws"] == first["select"] == first["sft"] == "ran"
+    assert first["reflect"]["examples"] > 0 and "llawco+heuristic" in first["eval"]
+    run_dir = tmp_path / "run"
+    snapshot = {p: (run_dir / p).read_bytes() for p in ("reasons.jsonl", "laws.yaml", "retained.jsonl", "sft.jsonl")}
+    again = run(cfg)
+    assert again["analyze"] == again["laws"] == again["select"] == again["reflect"] == again["sft"] == "skipped"
+    assert {p: (run_dir / p).read_bytes() for p in snapshot} == snapshot
+    assert os.path.isdir(run_dir / "sft" / "adapter")
