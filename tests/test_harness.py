@@ -173,3 +173,13 @@ def test_shipped_configs_load():
     for path in glob.glob("configs/eval/*.yaml"):
         cfg = load_config(path)
         assert cfg["agents"]
+
+
+def test_shipped_llawco_configs_load():
+    import glob
+
+    from llawco.pipeline import load_pipeline_config
+
+    for path in glob.glob("configs/llawco/*.yaml"):
+        cfg = load_pipeline_config(path)
+        assert cfg["k"] >= 1

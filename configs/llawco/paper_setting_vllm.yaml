@@ -1,0 +1,13 @@
+# The paper's setting with a real backbone: the planner's own model collects traces, analyses failures,
+# writes laws and thoughts; LoRA on a local copy of the same model; evaluation served by vLLM with the
+# adapter (vllm serve MODEL --enable-lora --max-lora-rank 16 --lora-modules llawco=runs/llawco/paper/sft/adapter).
+name: paper_setting
+run_dir: runs/llawco/paper
+collect: {config: configs/eval/react_vllm.yaml, overrides: [split=train, episodes=500, output=runs/eval/paper_collect]}
+tau: 1.0
+k: 5
+analyst:
+  kind: llm
+  backend: {type: openai, model: Qwen/Qwen3-14B, base_urls: [http://127.0.0.1:8000/v1], cache: runs/cache/analyst.sqlite}
+sft: {model: /models/Qwen3-14B, lora: true, rank: 16, alpha: 32, epochs: 2, batch_size: 4, max_length: 4096}
+eval: {config: configs/eval/coela_vllm.yaml, overrides: [agents.0.planner=llawco, agents.1.planner=llawco, backends.vllm.model=llawco]}
