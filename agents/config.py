@@ -28,6 +28,7 @@ DEFAULTS: dict[str, Any] = {
     "max_invalid": 100,
     "trace_prompts": True,
     "trace_jax_prompts": False,
+    "round_frames": 32,  # frames one decision round may advance at most (None: until a decision)
     "world": {},
     "prompt_dir": None,
     "output": "runs/eval",
@@ -106,6 +107,8 @@ def validate_eval_config(cfg: dict) -> dict:
     for key, low in (("batch_size", 1), ("reask", 0), ("max_invalid", 0), ("start", 0)):
         if not isinstance(cfg[key], int) or cfg[key] < low:
             raise ValueError(f"{key} must be an integer >= {low}, got {cfg[key]!r}")
+    if cfg["round_frames"] is not None and (not isinstance(cfg["round_frames"], int) or cfg["round_frames"] < 1):
+        raise ValueError(f"round_frames must be a positive integer or null, got {cfg['round_frames']!r}")
     if cfg["episodes"] is None:
         cfg["episodes"] = episodes.split_size(cfg["split"]) or 100
     return cfg

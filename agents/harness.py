@@ -93,7 +93,7 @@ class Harness:
         A = self.params.num_agents
         names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
                       else "heuristic" for i in range(A))
-        self._reset, self._step, self._jax_actions = _compiled(self.params, names)
+        self._reset, self._step, self._jax_actions = _compiled(self.params, names, cfg["round_frames"])
 
     def _seat_sampling(self, seat: Seat) -> Sampling:
         over = seat.options.pop("sampling", None) if seat.options else None
@@ -159,9 +159,11 @@ class Harness:
             jax_act = jax.device_get(self._jax_actions(state)) if self.jax_seats else None
             commands: dict[tuple[int, int], Command] = {}
             if jax_act is not None:
-                self._record_jax(host, deciding, jax_act, traces)
+                with no_gc_pauses():
+                    self._record_jax(host, deciding, jax_act, traces)
             try:
-                n_tok = self._decide(host, deciding, traces, commands)
+                with no_gc_pauses():  # the round builds many small records (see jaxworld.text.round)
+                    n_tok = self._decide(host, deciding, traces, commands)
             except BackendError as err:
                 # The whole round failed after the backend's retries: these episodes end as backend errors.
                 for e in np.flatnonzero(deciding.any(1)):
@@ -393,23 +395,23 @@ class Harness:
 def truth_at(host: HostBatch, e: int, a: int) -> dict:
     """What the simulator knows at a decision: the agent's room, how many targets it carries (container
     contents included), how many are delivered, and how many rooms it has fully explored."""
-    arr = host.arrays
-    hands = arr["hands"][e, a]
-    held = [int(h) for h in hands if h >= 0]
-    carrying = sum(1 for h in held if not arr["obj_is_container"][e, h])
-    carrying += sum(int((arr["obj_in"][e] == h).sum()) for h in held if arr["obj_is_container"][e, h])
-    delivered = int((arr["obj_delivered"][e] & ~arr["obj_is_container"][e]).sum())
-    return {"room": int(arr["agent_room"][e, a]), "carrying": carrying, "delivered": delivered,
-            "explored": int((arr["room_status"][e, a] == T.RoomStatus.ALL).sum())}
+    ep = host.episode(e)
+    is_cont, inside = ep["obj_is_container"], ep["obj_in"]
+    carrying = 0
+    for h in ep["hands"][a]:
+        if h >= 0:
+            carrying += inside.count(h) if is_cont[h] else 1
+    return {"room": ep["agent_room"][a], "carrying": carrying, "delivered": int(host.delivered()[e]),
+            "explored": ep["room_status"][a].count(int(T.RoomStatus.ALL))}
 
 
 @functools.lru_cache(maxsize=16)
-def _compiled(params: T.Params, jax_team: tuple[str, ...]):
+def _compiled(params: T.Params, jax_team: tuple[str, ...], round_frames: int | None):
     """Jitted batch reset, decision step and JAX-seat policy, shared by harnesses of the same world."""
     policy = rollout.team_policy(jax_team)
     return (
         jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
-        jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params))),
+        jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params, round_frames))),
         jax.jit(jax.vmap(lambda s: policy(None, s, params))),
     )
 
@@ -420,7 +422,8 @@ def dynamics_params(cfg: dict) -> T.Params:
 
 def config_hash(cfg: dict) -> str:
     """Hash of what determines the episodes' outcomes (not how many, nor where they are written)."""
-    keep = {k: v for k, v in cfg.items() if k not in ("episodes", "start", "output", "batch_size", "name")}
+    keep = {k: v for k, v in cfg.items()
+            if k not in ("episodes", "start", "output", "batch_size", "name", "round_frames", "_path")}
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

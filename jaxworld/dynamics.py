@@ -116,15 +116,26 @@ def step(key: jax.Array, state: T.State, action: T.Action, params: T.Params):
     return state, reward, done
 
 
-def step_until_decision(state: T.State, action: T.Action, params: T.Params) -> T.State:
+def step_until_decision(state: T.State, action: T.Action, params: T.Params,
+                        max_frames: int | None = None) -> T.State:
     """Start the actions of the deciding agents, then advance until some agent must decide again or
-    the episode ends. Under vmap, episodes that already wait for a decision do not advance."""
+    the episode ends. Under vmap, episodes that already wait for a decision do not advance.
+
+    `max_frames` bounds one call (the episode may then return with nobody deciding; call again). Under
+    vmap a call lasts as long as its slowest episode, so a bound keeps one long skill (an explore) from
+    holding the whole batch; outcomes are the same, frame for frame.
+    """
     state = apply_actions(state, action, needs_decision(state), params)
 
     def waiting(s):
         return ~s.done & ~jnp.any(needs_decision(s))
 
-    return jax.lax.while_loop(waiting, lambda s: frame_step(s, params), state)
+    if max_frames is None:
+        return jax.lax.while_loop(waiting, lambda s: frame_step(s, params), state)
+    _, state = jax.lax.while_loop(
+        lambda c: (c[0] < max_frames) & waiting(c[1]), lambda c: (c[0] + 1, frame_step(c[1], params)), (0, state)
+    )
+    return state
 
 
 def metrics(state: T.State) -> dict[str, jax.Array]:

@@ -183,3 +183,13 @@ def test_shipped_llawco_configs_load():
     for path in glob.glob("configs/llawco/*.yaml"):
         cfg = load_pipeline_config(path)
         assert cfg["k"] >= 1
+
+
+def test_bounded_rounds_give_the_same_episodes(tmp_path):
+    ref = Harness(config(tmp_path, "commpartnr", episodes=2, round_frames=None, output=str(tmp_path / "a")),
+                  {"m": ScriptedBackend(smart)}).run(progress=False)
+    short = Harness(config(tmp_path, "commpartnr", episodes=2, round_frames=5, output=str(tmp_path / "b")),
+                    {"m": ScriptedBackend(smart)}).run(progress=False)
+    assert ref["config_hash"] == short["config_hash"]
+    key = lambda r: [(e["episode_id"], e["delivered"], e["frames"], e["decisions"], e["messages"]) for e in r["episodes"]]  # noqa: E731
+    assert key(ref) == key(short)

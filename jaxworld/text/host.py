@@ -101,6 +101,13 @@ class HostBatch:
             self.prefetch([e])
         return self._cache[e]
 
+    def delivered(self) -> np.ndarray:
+        """int[B]: targets delivered per episode."""
+        if not hasattr(self, "_delivered"):
+            a = self.arrays
+            self._delivered = (a["obj_delivered"] & ~a["obj_is_container"]).sum(1)
+        return self._delivered
+
     def needs_decision(self) -> np.ndarray:
         """bool[B, A], as dynamics.needs_decision."""
         a = self.arrays
