@@ -68,12 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    from jaxworld.cli import run_parsed
+
+    return run_parsed(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

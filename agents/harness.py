@@ -72,7 +72,9 @@ class Harness:
         self.config = validate_eval_config(config)
         cfg = self.config
         self.params = dynamics_params(cfg)
-        self.seats = [Seat(**s) for s in cfg["agents"]]
+        self.config_hash = config_hash(cfg)
+        # Copies: planners take their options apart, the config must stay as written (it is hashed, saved).
+        self.seats = [Seat(s["planner"], s.get("backend"), dict(s.get("options") or {})) for s in cfg["agents"]]
         seat_names = tuple(s.planner for s in self.seats)
         self.params = rollout.with_oracle_seats(self.params, seat_names)
         self.style = cfg["style"]
@@ -89,7 +91,6 @@ class Harness:
         }
         self.jax_seats = [i for i, s in enumerate(self.seats) if s.planner in JAX_PLANNERS]
         self.out = cfg["output"]
-        self.config_hash = config_hash(cfg)
         A = self.params.num_agents
         names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
                       else "heuristic" for i in range(A))

@@ -165,15 +165,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    if getattr(args, "split", None) == "train" and getattr(args, "episodes", 1) is None:
-        args.episodes = 100
+def run_parsed(args) -> int:
+    """Run a parsed subcommand; bad input (a ValueError) is printed as one line and exits with 2."""
     try:
         return args.func(args)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if getattr(args, "split", None) == "train" and getattr(args, "episodes", 1) is None:
+        args.episodes = 100
+    return run_parsed(args)
 
 
 if __name__ == "__main__":

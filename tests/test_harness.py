@@ -193,3 +193,13 @@ def test_bounded_rounds_give_the_same_episodes(tmp_path):
     assert ref["config_hash"] == short["config_hash"]
     key = lambda r: [(e["episode_id"], e["delivered"], e["frames"], e["decisions"], e["messages"]) for e in r["episodes"]]  # noqa: E731
     assert key(ref) == key(short)
+
+
+def test_seat_options_are_part_of_the_config_hash(tmp_path):
+    a = config(tmp_path, "react")
+    b = config(tmp_path, "react")
+    b["agents"][0]["options"] = {"sampling": {"temperature": 0.3}}
+    ha, hb = Harness(a, {"m": ScriptedBackend(smart)}), Harness(b, {"m": ScriptedBackend(smart)})
+    assert ha.config_hash != hb.config_hash
+    assert hb.config["agents"][0]["options"] == {"sampling": {"temperature": 0.3}}  # not consumed
+    assert hb.planners[0].sampling.temperature == 0.3
