@@ -31,7 +31,8 @@ CHARSET = frozenset(string.printable) - set("\x0b\x0c\r")
 
 
 @functools.lru_cache(maxsize=8)
-def _compiled(params: T.Params):
+def compiled(params: T.Params):
+    """Jitted reset and decision step, single-episode and batched, for one world (cached)."""
     return {
         "reset": jax.jit(lambda spec: dynamics.reset(spec, params)),
         "sud": jax.jit(lambda s, a: dynamics.step_until_decision(s, a, params)),
@@ -98,7 +99,7 @@ class TransportEnv(gymnasium.Env):
         self.agents = list(T.AGENT_NAMES[: self.params.num_agents])
         self.observation_space = spaces.Dict({name: agent_space(self.params) for name in self.agents})
         self.action_space = spaces.MultiDiscrete([MAX_MENU] * self.params.num_agents)
-        self._fns = _compiled(self.params)
+        self._fns = compiled(self.params)
         self.state = None
         self.menus: list[list[M.Option]] = []
 
@@ -212,7 +213,7 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
         self.single_action_space = spaces.MultiDiscrete([MAX_MENU] * self.params.num_agents)
         self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space, num_envs)
-        self._fns = _compiled(self.params)
+        self._fns = compiled(self.params)
         self._next = 0
         self.state = None
 

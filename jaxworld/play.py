@@ -13,7 +13,7 @@ import numpy as np
 from agents.heuristic import heuristic_policy
 from jaxworld import dynamics, episodes
 from jaxworld import types as T
-from jaxworld.gym_env import _compiled, commands_to_action
+from jaxworld.gym_env import commands_to_action, compiled
 from jaxworld.text import host as H
 from jaxworld.text import menu as M
 from jaxworld.text import parse as P
@@ -31,7 +31,7 @@ def play(episode_id: str, seat: int = 0, partner: str = "heuristic", style: str 
     if not 0 <= seat < params.num_agents:
         raise ValueError(f"seat must be in [0, {params.num_agents - 1}], got {seat}")
     humans = {seat} if partner == "heuristic" else set(range(params.num_agents))
-    fns = _compiled(params)
+    fns = compiled(params)
     policy = jax.jit(lambda s: heuristic_policy(None, s, params))
     spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
     state = fns["reset"](spec)
