@@ -191,3 +191,31 @@ def test_whole_chain_on_a_tiny_config_and_resume(tmp_path, tiny_model):
     assert again["analyze"] == again["laws"] == again["select"] == again["reflect"] == again["sft"] == "skipped"
     assert {p: (run_dir / p).read_bytes() for p in snapshot} == snapshot
     assert os.path.isdir(run_dir / "sft" / "adapter")
+
+
+def test_law_frequency_and_intervention_study(tmp_path):
+    from jaxworld import types as T
+    from jaxworld.text.menu import Command, Option
+    from llawco.studies import intervention, law_frequency, replace_law
+
+    sft = tmp_path / "sft.jsonl"
+    sft.write_text("".join(json.dumps({"law": n}) + "\n" for n in ["A", "B", "A"]))
+    assert law_frequency(str(sft)) == {"A": 2, "B": 1}
+
+    menu = [Option("A", "explore current room", Command(T.Skill.EXPLORE)),
+            Option("B", "send a message: I take the kitchen", Command(T.Skill.SEND_MESSAGE, text="I take the kitchen"))]
+
+    def model(request):  # talks when its laws ask for a plan, else explores; varies with the seed
+        text = request.messages[-1][1]
+        if "Begin with a Plan" in text and request.seed % 4:
+            return "Thought: Begin with a Plan says to propose a plan.\nAction: B"
+        return "Thought: Prioritize Immediate Action.\nAction: A"
+
+    laws = [Law("Begin with a Plan", "Propose a plan first."), Law("Divide the Rooms", "Split the rooms.")]
+    before = intervention(ScriptedBackend(model), laws, "obs\nA. explore current room", menu, n=20)
+    swapped = replace_law(laws, "Begin with a Plan", Law("Prioritize Immediate Action", "Act now."))
+    after = intervention(ScriptedBackend(model), swapped, "obs", menu, n=20)
+    assert before.share("send a message") == 0.75 and after.share("send a message") == 0.0
+    assert before.cited["Begin with a Plan"] == 15 and after.cited["Prioritize Immediate Action"] == 20
+    with pytest.raises(ValueError, match="no law named 'Nope'"):
+        replace_law(laws, "Nope", laws[0])

@@ -1,0 +1,71 @@
+"""Analyses of laws: how often each law is cited in the reflected data, and the intervention study
+(replace one law, ask N times in one state, count the actions chosen).
+
+    python -m llawco.studies frequency runs/llawco/NAME/sft.jsonl
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import sys
+
+from agents.llm.base import Sampling
+from agents.planners import Decision, split_thought
+from jaxworld.text import parse as P
+from jaxworld.text.menu import Option
+from llawco.inference import LLawCoPlanner
+from llawco.laws import Law, cited_law
+
+
+def law_frequency(sft_path: str) -> dict[str, int]:
+    """{law name: number of SFT examples whose thought cites it}, most cited first."""
+    counts = collections.Counter()
+    with open(sft_path, encoding="utf-8") as f:
+        for line in f:
+            if line.strip():
+                counts[json.loads(line)["law"]] += 1
+    return dict(counts.most_common())
+
+
+@dataclasses.dataclass
+class InterventionResult:
+    laws: list[str]
+    queries: int
+    actions: dict[str, int]  # action text (or parse status) -> count
+    cited: dict[str, int]  # law name (or "none") -> count
+
+    def share(self, action_prefix: str) -> float:
+        return sum(n for a, n in self.actions.items() if a.startswith(action_prefix)) / max(1, self.queries)
+
+
+def intervention(backend, laws: list[Law], observation: str, menu: list[Option], n: int = 100,
+                 sampling: Sampling = Sampling(temperature=0.7, max_tokens=256), seed: int = 0,
+                 planner: LLawCoPlanner | None = None) -> InterventionResult:
+    """Ask the law-guided planner `n` times (seeds seed..seed+n-1) in one state under one law set."""
+    planner = planner or LLawCoPlanner(law_set=list(laws), sampling=sampling)
+    requests = [planner.action_request(Decision("study", 0, 0, observation, seed + i)) for i in range(n)]
+    actions, cited = collections.Counter(), collections.Counter()
+    for resp in backend.generate(requests):
+        thought, action = split_thought(resp.text)
+        result = P.parse(menu, action)
+        actions[result.option.text if result.ok else f"<{result.status.value}>"] += 1
+        law = cited_law(thought, laws)
+        cited[law.name if law else "none"] += 1
+    return InterventionResult([l.name for l in laws], n, dict(actions), dict(cited))
+
+
+def replace_law(laws: list[Law], old_name: str, new: Law) -> list[Law]:
+    """The law set with law `old_name` replaced by `new` (ValueError if there is no such law)."""
+    if not any(l.name == old_name for l in laws):
+        raise ValueError(f"no law named {old_name!r}; laws: {', '.join(l.name for l in laws)}")
+    return [new if l.name == old_name else l for l in laws]
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "frequency":
+        for name, count in law_frequency(sys.argv[2]).items():
+            print(f"{count:6d}  {name}")
+    else:
+        print(__doc__)
