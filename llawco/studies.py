@@ -1,5 +1,6 @@
-"""Analyses of laws: how often each law is cited in the reflected data, and the intervention study
-(replace one law, ask N times in one state, count the actions chosen).
+"""Analyses of laws: how often each law is cited in the reflected data, law sets side by side and
+first-step action agreement across runs (law stability), and the intervention study (replace one law,
+ask N times in one state, count the actions chosen).
 
     python -m llawco.studies frequency runs/llawco/NAME/sft.jsonl
 """
@@ -54,6 +55,42 @@ def intervention(backend, laws: list[Law], observation: str, menu: list[Option],
         law = cited_law(thought, laws)
         cited[law.name if law else "none"] += 1
     return InterventionResult([l.name for l in laws], n, dict(actions), dict(cited))
+
+
+def law_sets_side_by_side(paths: list[str]) -> str:
+    """A Markdown table of several law files (e.g. from different induction seeds), one column each."""
+    from llawco.laws import load_laws
+
+    sets = [load_laws(p) for p in paths]
+    rows = max(len(s) for s in sets)
+    head = "| # | " + " | ".join(paths) + " |\n|---|" + "---|" * len(paths)
+    body = [f"| {i + 1} | " + " | ".join(s[i].name if i < len(s) else "" for s in sets) + " |" for i in range(rows)]
+    return "\n".join([head] + body)
+
+
+def first_step_agreement(trace_folders: list[str]) -> dict[tuple[int, int], float]:
+    """Pairwise share of (episode, agent) whose first command is the same in two runs (e.g. runs with law
+    sets from different induction seeds, on the same test episodes)."""
+    from llawco.traces import load_records
+
+    firsts = []
+    for folder in trace_folders:
+        first = {}
+        for rec in load_records(folder):
+            for d in rec["decisions"]:
+                key = (rec["episode_id"], d["agent"])
+                if key not in first:
+                    c = d["command"]
+                    first[key] = (c["skill"], c.get("arg0"), c.get("arg1"), c.get("text", ""))
+        firsts.append(first)
+    out = {}
+    for i in range(len(firsts)):
+        for j in range(i + 1, len(firsts)):
+            shared = firsts[i].keys() & firsts[j].keys()
+            if not shared:
+                raise ValueError(f"{trace_folders[i]} and {trace_folders[j]} share no episodes")
+            out[i, j] = sum(firsts[i][k] == firsts[j][k] for k in shared) / len(shared)
+    return out
 
 
 def replace_law(laws: list[Law], old_name: str, new: Law) -> list[Law]:

@@ -219,3 +219,13 @@ def test_law_frequency_and_intervention_study(tmp_path):
     assert before.cited["Begin with a Plan"] == 15 and after.cited["Prioritize Immediate Action"] == 20
     with pytest.raises(ValueError, match="no law named 'Nope'"):
         replace_law(laws, "Nope", laws[0])
+
+
+def test_law_stability_tools(tmp_path, traces):
+    from llawco.studies import first_step_agreement, law_sets_side_by_side
+
+    save_laws(str(tmp_path / "s0.yaml"), LAWS)
+    save_laws(str(tmp_path / "s1.yaml"), LAWS[:1])
+    table = law_sets_side_by_side([str(tmp_path / "s0.yaml"), str(tmp_path / "s1.yaml")])
+    assert "| 1 | Prioritize Containers | Prioritize Containers |" in table and "| 2 | Divide the Rooms |  |" in table
+    assert first_step_agreement([traces, traces]) == {(0, 1): 1.0}
