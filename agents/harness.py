@@ -37,7 +37,7 @@ from jaxworld.text import parse as P
 from jaxworld.text.host import HostBatch
 from jaxworld.text.menu import Command, build_menu
 from jaxworld.text.render import render
-from jaxworld.text.round import no_gc_pauses
+from jaxworld.text.host import no_gc_pauses
 
 TRACE_SCHEMA = 1
 STATUSES = ("completed", "frame_limit", "aborted", "backend_error")

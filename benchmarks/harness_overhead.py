@@ -40,7 +40,7 @@ def harness_rate(batch: int, rounds: int) -> dict:
         state = h._reset(episodes.specs(episodes.split_ids("train", batch)))
         traces = [h._new_trace(e) for e in episodes.split_ids("train", batch)]
         from jaxworld.text.host import HostBatch
-        from jaxworld.text.round import no_gc_pauses
+        from jaxworld.text.host import no_gc_pauses
 
         def one_round(state):
             host = HostBatch(state, h.params)

@@ -6,6 +6,8 @@ cheaper than touching numpy scalars one by one.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from collections import Counter
 from typing import NamedTuple
 
@@ -57,6 +59,20 @@ def static_text(ep: dict) -> StaticText:
     return hit
 
 
+@contextlib.contextmanager
+def no_gc_pauses():
+    """Pause the cyclic garbage collector: a round builds ~10^5 small acyclic lists and tuples, and a
+    collection in the middle walks all of them (measured: 3-10x slower rounds). Refcounting still
+    frees everything; the previous GC state is restored."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 # Kept as numpy only (needs_decision, pictures) or decoded on demand: not turned into lists.
 _ARRAY_ONLY = frozenset({"room_rect", "obj_delivered", "mem_frame", "done", "skill", "busy", "outcome", "msg_bytes"})
 
@@ -78,8 +94,6 @@ class HostBatch:
         rows = sorted({int(r) for r in rows} - set(self._cache))
         if not rows:
             return
-        from jaxworld.text.round import no_gc_pauses
-
         with no_gc_pauses():
             self._prefetch(rows)
 

@@ -3,12 +3,10 @@ that must decide."""
 
 from __future__ import annotations
 
-import contextlib
-import gc
 from typing import NamedTuple
 
 from jaxworld import types as T
-from jaxworld.text.host import HostBatch
+from jaxworld.text.host import HostBatch, no_gc_pauses
 from jaxworld.text.menu import Option, build_menu
 from jaxworld.text.render import render
 
@@ -18,20 +16,6 @@ class Prompt(NamedTuple):
     agent: int
     menu: list[Option]
     text: str
-
-
-@contextlib.contextmanager
-def no_gc_pauses():
-    """Pause the cyclic garbage collector: a round builds ~10^5 small acyclic lists and tuples, and a
-    collection in the middle walks all of them (measured: 3-10x slower rounds). Refcounting still
-    frees everything; the previous GC state is restored."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
 
 
 def render_round(state: T.State, params: T.Params, style: str = "full", allow_message: bool = True,
