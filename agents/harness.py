@@ -31,13 +31,12 @@ import numpy as np
 from agents import rollout
 from agents.llm.base import BackendError, Sampling
 from agents.planners import JAX_PLANNERS, Decision, clean_message, make_planner, split_thought
-from jaxworld import dynamics, episodes, messages, report
+from jaxworld import dynamics, episodes, report
 from jaxworld import types as T
 from jaxworld.text import parse as P
-from jaxworld.text.host import HostBatch
-from jaxworld.text.menu import Command, build_menu
+from jaxworld.text.host import HostBatch, no_gc_pauses
+from jaxworld.text.menu import Command, build_menu, command_arrays
 from jaxworld.text.render import render
-from jaxworld.text.host import no_gc_pauses
 
 TRACE_SCHEMA = 1
 STATUSES = ("completed", "frame_limit", "aborted", "backend_error")
@@ -337,23 +336,13 @@ class Harness:
         return tokens
 
     def _batch_action(self, commands, jax_act, deciding) -> T.Action:
-        B, A = deciding.shape
-        L = self.params.message_len
-        skill = np.zeros((B, A), np.int32)
-        arg0 = np.zeros((B, A), np.int32)
-        arg1 = np.zeros((B, A), np.int32)
-        msg = np.zeros((B, A, L), np.uint8)
-        length = np.zeros((B, A), np.int32)
+        action = command_arrays(commands, deciding.shape, self.params)
         if jax_act is not None:
-            for a in range(A):
+            for a in range(deciding.shape[1]):
                 if self.seat_of(a) in self.jax_seats:
-                    skill[:, a], arg0[:, a], arg1[:, a] = jax_act.skill[:, a], jax_act.arg0[:, a], jax_act.arg1[:, a]
-        for (e, a), c in commands.items():
-            skill[e, a], arg0[e, a], arg1[e, a] = c.skill, c.arg0, c.arg1
-            if c.text:
-                enc = messages.encode(c.text, L)
-                msg[e, a], length[e, a] = enc.data, enc.length
-        return T.Action(jnp.asarray(skill), jnp.asarray(arg0), jnp.asarray(arg1), jnp.asarray(msg), jnp.asarray(length))
+                    for mine, theirs in zip(action[:3], jax_act[:3]):
+                        mine[:, a] = theirs[:, a]
+        return action
 
     def _finish(self, e: int, state, traces, shard, status: str) -> None:
         tr = traces[e]

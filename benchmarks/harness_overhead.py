@@ -26,7 +26,6 @@ def scripted_answer(request):
 
 def harness_rate(batch: int, rounds: int) -> dict:
     import jax
-    import numpy as np
 
     from agents.harness import Harness
     from agents.llm.scripted import ScriptedBackend

@@ -67,7 +67,7 @@ def main() -> None:
                "--batch", *map(str, args.batch)]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
         rows += json.loads(out.strip().splitlines()[-1])
-    print(f"| agents | devices | batch | frames/s | episodes/s | first call (s) | Comp. |")
+    print("| agents | devices | batch | frames/s | episodes/s | first call (s) | Comp. |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['agents']} | {r['devices']} | {r['batch']} | {r['frames_per_s']:,.0f} | "

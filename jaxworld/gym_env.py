@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from jaxworld import dynamics, episodes, messages
+from jaxworld import dynamics, episodes
 from jaxworld import types as T
 from jaxworld.text import host as H
 from jaxworld.text import menu as M
@@ -62,21 +62,9 @@ def agent_space(params: T.Params) -> spaces.Dict:
 
 
 def commands_to_action(commands: list[M.Command | None], params: T.Params) -> T.Action:
-    """Host commands (None = nothing) -> a jax Action for one episode."""
-    A = params.num_agents
-    skill = np.zeros(A, np.int32)
-    args = np.zeros((A, 2), np.int32)
-    msg = np.zeros((A, params.message_len), np.uint8)
-    length = np.zeros(A, np.int32)
-    for a, c in enumerate(commands):
-        if c is None:
-            continue
-        skill[a], args[a] = c.skill, (c.arg0, c.arg1)
-        if c.text:
-            enc = messages.encode(c.text, params.message_len)
-            msg[a], length[a] = enc.data, enc.length
-    return T.Action(jnp.asarray(skill), jnp.asarray(args[:, 0]), jnp.asarray(args[:, 1]), jnp.asarray(msg),
-                    jnp.asarray(length))
+    """Host commands of one episode (None = nothing) -> an Action."""
+    return M.command_arrays({(a,): c for a, c in enumerate(commands) if c is not None},
+                            (params.num_agents,), params)
 
 
 class TransportEnv(gymnasium.Env):
@@ -267,13 +255,12 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
 
     def step(self, actions):
         actions = np.asarray(actions).reshape(self.num_envs, self.params.num_agents)
-        commands = [
-            [self.menus[e, a][i].command if (e, a) in self.menus and 0 <= i < len(self.menus[e, a]) else None
-             for a, i in enumerate(actions[e].tolist())]
-            for e in range(self.num_envs)
-        ]
-        acts = [commands_to_action(c, self.params) for c in commands]
-        batch_action = jax.tree.map(lambda *xs: jnp.stack(xs), *acts)
+        commands = {
+            (e, a): self.menus[e, a][i].command
+            for e in range(self.num_envs) for a, i in enumerate(actions[e].tolist())
+            if (e, a) in self.menus and 0 <= i < len(self.menus[e, a])
+        }
+        batch_action = M.command_arrays(commands, (self.num_envs, self.params.num_agents), self.params)
         before = np.asarray(jax.vmap(dynamics.delivered_targets)(self.state))
         was_done = self._done.copy()
         self.state = self._fns["sud_batch"](self.state, batch_action)

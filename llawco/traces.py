@@ -9,7 +9,8 @@ import os
 
 import jax
 
-from jaxworld import dynamics, episodes
+from jaxworld import episodes
+from jaxworld.gym_env import compiled
 from jaxworld import types as T
 from jaxworld.text.host import HostBatch
 from jaxworld.text.render import action_text
@@ -46,12 +47,7 @@ def split(records: list[dict], tau: float) -> tuple[list[dict], list[dict]]:
 @functools.lru_cache(maxsize=4096)
 def _host_episode(episode_id: str) -> dict:
     spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
-    return HostBatch(_reset()(spec), T.Params(), batched=False).episode(0)
-
-
-@functools.lru_cache(maxsize=1)
-def _reset():
-    return jax.jit(lambda spec: dynamics.reset(spec, T.Params()))
+    return HostBatch(compiled(T.Params())["reset"](spec), T.Params(), batched=False).episode(0)
 
 
 _SKILL_CODE = {s.name.lower(): int(s) for s in T.Skill}

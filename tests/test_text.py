@@ -3,7 +3,6 @@
 import functools
 
 import jax
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
+from jaxworld import messages
 from jaxworld import types as T
 
 MESSAGE_PREFIX = "send a message:"
@@ -96,3 +99,20 @@ def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None
         else:
             entries.append((f"{MESSAGE_PREFIX} {message}", Command(T.Skill.SEND_MESSAGE, text=message), (), False))
     return [Option(letter, *entry) for letter, entry in zip(letters(len(entries)), entries)]
+
+
+def command_arrays(commands: dict[tuple[int, ...], Command], shape: tuple[int, ...], params: T.Params) -> T.Action:
+    """Commands keyed by index into `shape` ((agent,) or (episode, agent)) -> an Action of numpy arrays
+    (jitted steps take them as they are). Missing entries are skill 0, which only agents that are not
+    deciding should get."""
+    skill = np.zeros(shape, np.int32)
+    arg0 = np.zeros(shape, np.int32)
+    arg1 = np.zeros(shape, np.int32)
+    msg = np.zeros(shape + (params.message_len,), np.uint8)
+    length = np.zeros(shape, np.int32)
+    for k, c in commands.items():
+        skill[k], arg0[k], arg1[k] = c.skill, c.arg0, c.arg1
+        if c.text:
+            enc = messages.encode(c.text, params.message_len)
+            msg[k], length[k] = enc.data, enc.length
+    return T.Action(skill, arg0, arg1, msg, length)
