@@ -114,6 +114,21 @@ def validate_eval_config(cfg: dict) -> dict:
     return cfg
 
 
+def _construct(cls, name: str, spec: dict):
+    """cls(**spec), with unknown or missing options named in the error."""
+    import inspect
+
+    params = inspect.signature(cls.__init__).parameters
+    allowed = [p for p in params if p != "self"]
+    unknown = sorted(set(spec) - set(allowed))
+    if unknown:
+        raise ValueError(f"backends.{name}: unknown option(s) {unknown}; allowed: type, cache, {', '.join(allowed)}")
+    missing = [p for p, v in params.items() if p != "self" and v.default is inspect.Parameter.empty and p not in spec]
+    if missing:
+        raise ValueError(f"backends.{name}: missing option(s) {missing}")
+    return cls(**spec)
+
+
 def build_backends(specs: dict) -> dict:
     """Backend objects from config: scripted (a 'module:function'), hf (a local model folder), openai."""
     import importlib
@@ -133,10 +148,10 @@ def build_backends(specs: dict) -> dict:
         elif kind == "hf":
             from agents.llm.hf import HFBackend
 
-            backend = HFBackend(**spec)
+            backend = _construct(HFBackend, name, spec)
         else:
             from agents.llm.openai_backend import OpenAIBackend
 
-            backend = OpenAIBackend(**spec)
+            backend = _construct(OpenAIBackend, name, spec)
         out[name] = CachedBackend(backend, cache) if cache else backend
     return out

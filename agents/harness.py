@@ -243,7 +243,7 @@ class Harness:
                 menu = build_menu(c["ep"], a, allow_message=allow, message=msg or None)
                 c["menu"] = menu
                 c["decision"] = d = dataclasses.replace(d, observation=render(c["ep"], a, self.params, menu, self.style))
-            stage2.append(((e, a), planner.action_request(d, [o.letter for o in menu])))
+            stage2.append(((e, a), planner.action_request(d, c["menu"])))
         tokens += self._ask(stage2, ctx, "action")
         # Parse, re-ask the failures once, then fall back.
         for attempt in range(self.config["reask"] + 1):

@@ -25,6 +25,12 @@ LLM_PLANNERS = ("react", "roco", "coela", "commpartnr", "llawco")
 JAX_PLANNERS = ("heuristic", "oracle", "random")
 MAX_MESSAGE_CHARS = 300
 
+# answers -> (the instruction in the prompt, how the answer slot is shown in a format line)
+ANSWER_RULES = {
+    "letters": ("Answer with the letter of one option.", "<letter>"),
+    "texts": ("Answer with one option, written exactly as in the list of options.", "<option>"),
+}
+
 _ACTION = re.compile(r"(?:^|\n)\s*action\s*:\s*(.*)", re.I | re.S)
 _THOUGHT = re.compile(r"(?:^|\n)\s*thought\s*:\s*(.*?)(?=\n\s*action\s*:|$)", re.I | re.S)
 
@@ -71,12 +77,22 @@ class LLMPlanner:
     prompt_dir: str | None = None
     system_template: str = "system"
     action_template: str = "react"
-    constrained: bool = False  # send the menu's letters as allowed answers (hf scoring, vLLM `choice`)
+    constrained: bool = False  # send the menu's answers as allowed answers (hf scoring, vLLM `choice`)
+    answers: str = "letters"  # how an option is answered: its letter, or its text as the menu writes it
     talks: bool = False  # the menu has an open send-message option
 
     def __post_init__(self):
+        if self.answers not in ANSWER_RULES:
+            raise ValueError(f"planner option answers must be one of {', '.join(ANSWER_RULES)}, got {self.answers!r}")
         self._system = load_template(self.system_template, self.prompt_dir).safe_substitute()
         self._action = load_template(self.action_template, self.prompt_dir)
+        self.answer_rule, self.answer_slot = ANSWER_RULES[self.answers]
+
+    def allowed(self, menu) -> tuple[str, ...] | None:
+        """The allowed answers for a menu (None when unconstrained or the menu has an open message)."""
+        if not (self.constrained and menu) or any(o.open_message for o in menu):
+            return None
+        return tuple(o.letter if self.answers == "letters" else o.text for o in menu)
 
     def system(self) -> str:
         return self._system.strip()
@@ -95,11 +111,16 @@ class LLMPlanner:
     def menu_has_message(self, d: Decision) -> bool:
         return self.talks
 
-    def action_request(self, d: Decision, letters: list[str] | None = None) -> Request:
-        user = self._action.safe_substitute(observation=d.observation, agent=d.agent)
-        allowed = tuple(letters) if (self.constrained and letters) else None
+    def user_prompt(self, observation: str, agent: int = 0) -> str:
+        """The user turn of the action request (behaviour cloning writes its data with this very prompt)."""
+        return self._action.safe_substitute(observation=observation, agent=agent, answer_rule=self.answer_rule,
+                                            answer_slot=self.answer_slot)
+
+    def action_request(self, d: Decision, menu=None) -> Request:
+        """The menu answer's request; `menu` (the options shown) gives the allowed answers when constrained."""
+        user = self.user_prompt(d.observation, d.agent)
         return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
-                            self.sampling, d.seed, allowed)
+                            self.sampling, d.seed, self.allowed(menu))
 
 
 @dataclasses.dataclass

@@ -65,21 +65,23 @@ def _request_from_body(body: dict, chat: bool) -> Request:
     sampling = Sampling(temperature=float(body.get("temperature", 0.7)), top_p=float(body.get("top_p", 1.0)),
                         max_tokens=int(body.get("max_tokens") or 64),
                         stop=tuple([body["stop"]] if isinstance(body.get("stop"), str) else body.get("stop") or ()))
-    choice = (body.get("structured_outputs") or {}).get("choice") or body.get("guided_choice")
+    choice = (body.get("allowed_answers") or (body.get("structured_outputs") or {}).get("choice")
+              or body.get("guided_choice"))
     allowed = tuple(str(c) for c in choice) if choice else None
+    answer_after = str(body["answer_after"]) if allowed and body.get("answer_after") else None
     seed = body.get("seed")
     if chat:
         msgs = body.get("messages")
         if not isinstance(msgs, list) or not all(isinstance(m, dict) and "content" in m for m in msgs):
             raise ValueError("messages must be a list of {role, content}")
         return Request.chat([{"role": str(m.get("role", "user")), "content": str(m["content"])} for m in msgs],
-                            sampling, seed, allowed)
+                            sampling, seed, allowed, answer_after)
     prompt = body.get("prompt")
     if isinstance(prompt, list):
         prompt = prompt[0] if prompt else ""
     if not isinstance(prompt, str):
         raise ValueError("prompt must be a string")
-    return Request(prompt=prompt, sampling=sampling, seed=seed, allowed=allowed)
+    return Request(prompt=prompt, sampling=sampling, seed=seed, allowed=allowed, answer_after=answer_after)
 
 
 def make_server(backend, host: str = "127.0.0.1", port: int = 8000, model_name: str = "local",

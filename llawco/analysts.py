@@ -34,12 +34,18 @@ class LLMAnalyst:
 
     def __post_init__(self):
         self.t_failure = load_template("llawco_failure", self.prompt_dir)
+        self.t_success = load_template("llawco_success", self.prompt_dir)
         self.t_laws = load_template("llawco_laws", self.prompt_dir)
         self.t_align = load_template("llawco_align", self.prompt_dir)
         self.t_reflect = load_template("llawco_reflect", self.prompt_dir)
 
     def failure_reason(self, rec: dict) -> str:
         text = _ask(self.backend, self.t_failure, self.sampling, episode=episode_text(rec))
+        return " ".join(text.split())[:MAX_REASON_CHARS]
+
+    def success_lesson(self, rec: dict) -> str:
+        """What a successful episode did well and what still cost it (the Mixed Laws variant)."""
+        text = _ask(self.backend, self.t_success, self.sampling, episode=episode_text(rec))
         return " ".join(text.split())[:MAX_REASON_CHARS]
 
     def summarize(self, reasons: list[tuple[str, str]], k: int) -> list[Law]:
@@ -156,6 +162,11 @@ class RulesAnalyst:
     """
 
     max_break_rate: float = 0.15
+    thoughts: str = "full"  # full: the law's name and description; short: its name and the action (small models)
+
+    def __post_init__(self):
+        if self.thoughts not in ("full", "short"):
+            raise ValueError(f"analyst option thoughts must be full or short, got {self.thoughts!r}")
 
     def failure_reason(self, rec: dict) -> str:
         found = detect_patterns(rec)
@@ -164,6 +175,13 @@ class RulesAnalyst:
         top = [p for p, _ in found.most_common(3)]
         parts = [_REASON_TEXT[p].format(n=found[p]) for p in top]
         return ("The episode failed because " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+
+    def success_lesson(self, rec: dict) -> str:
+        found = detect_patterns(rec)
+        if not found:
+            return "The team succeeded without a coordination error."
+        parts = [_REASON_TEXT[p].format(n=found[p]) for p, _ in found.most_common(3)]
+        return ("The team succeeded, but " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
 
     def summarize(self, reasons: list[tuple[str, str]], k: int) -> list[Law]:
         """Laws for the most frequent patterns behind the reasons, with the episodes that showed them."""
@@ -191,6 +209,8 @@ class RulesAnalyst:
 
     def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0) -> str:
         law = relevant_law(action, laws)
+        if self.thoughts == "short":
+            return f"{law.name}: {action}."
         return f"According to the law {law.name}: {law.description} So the best next action is: {action}."
 
 

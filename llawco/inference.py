@@ -1,9 +1,16 @@
 """Law-guided inference: the law set in the prompt; one generation writes a law-citing thought, then
-the action (`Thought: ... Action: <letter>`)."""
+the action (`Thought: ... Action: <letter>`).
+
+With `examples` (a file of SFT rows) the prompt also shows the most similar training step and its answer
+(the paper's w/o SFT + RAG variant, after PARTNR's ReAct-RAG): similarity is the Jaccard overlap of the
+observations' word sets, ties broken by file order, so retrieval is deterministic.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import re
 
 from agents.llm.base import Request, Sampling
 from agents.planners import Decision, LLMPlanner
@@ -16,6 +23,9 @@ class LLawCoPlanner(LLMPlanner):
     action_template: str = "llawco_inference"
     laws: str | None = None  # path of the law file (or give `law_set`)
     law_set: list[Law] | None = None
+    examples: str | None = None  # SFT rows to retrieve an example from (RAG)
+    example_template: str = "llawco_example"
+    max_example_chars: int = 1500
     sampling: Sampling = Sampling(max_tokens=256)  # CoELA's chain-of-thought budget
 
     def __post_init__(self):
@@ -27,8 +37,56 @@ class LLawCoPlanner(LLMPlanner):
         if not self.law_set:
             raise ValueError("planner llawco needs at least one law")
         self._laws_text = laws_text(self.law_set)
+        self._index = _ExampleIndex(self.examples, self.max_example_chars) if self.examples else None
+        if self._index is not None:
+            from agents.planners import load_template
 
-    def action_request(self, d: Decision, letters: list[str] | None = None) -> Request:
-        user = self._action.safe_substitute(observation=d.observation, laws=self._laws_text, agent=d.agent)
+            self._example = load_template(self.example_template, self.prompt_dir)
+
+    def user_prompt(self, observation: str, agent: int = 0) -> str:
+        """The user turn: laws and observation (reflection writes SFT data with this very prompt)."""
+        return self._action.safe_substitute(observation=observation, laws=self._laws_text, agent=agent,
+                                            answer_rule=self.answer_rule, answer_slot=self.answer_slot)
+
+    def _with_example(self, user: str, observation: str) -> str:
+        if self._index is None:
+            return user
+        obs, answer = self._index.nearest(observation)
+        return self._example.safe_substitute(example_observation=obs, example_answer=answer) + user
+
+    def action_request(self, d: Decision, menu=None) -> Request:
+        """Thought and action in one generation; when constrained, the action after `Action:` is scored
+        among the menu's answers (the thought stays free)."""
+        user = self._with_example(self.user_prompt(d.observation, d.agent), d.observation)
+        allowed = self.allowed(menu)
         return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
-                            self.sampling, d.seed)
+                            self.sampling, d.seed, allowed, "Action:" if allowed else None)
+
+
+_WORDS = re.compile(r"[A-Za-z_]+|\d+")
+
+
+class _ExampleIndex:
+    """Training steps (observation, answer) searched by word-set overlap with a new observation."""
+
+    def __init__(self, path: str, max_chars: int):
+        self.rows: list[tuple[frozenset, str, str]] = []
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                if not line.strip():
+                    continue
+                row = json.loads(line)
+                obs = row.get("observation") or row["messages"][1]["content"]
+                answer = row["messages"][2]["content"]
+                self.rows.append((frozenset(_WORDS.findall(obs)), obs.strip()[:max_chars], answer[:max_chars]))
+        if not self.rows:
+            raise ValueError(f"{path}: no examples to retrieve from")
+
+    def nearest(self, observation: str) -> tuple[str, str]:
+        words = frozenset(_WORDS.findall(observation))
+        best, best_score = 0, -1.0
+        for i, (w, _, _) in enumerate(self.rows):
+            score = len(words & w) / max(1, len(words | w))
+            if score > best_score:
+                best, best_score = i, score
+        return self.rows[best][1], self.rows[best][2]

@@ -13,7 +13,6 @@ import os
 
 import yaml
 
-from agents.planners import load_template
 from llawco import stages
 from llawco.analysts import make_analyst
 
@@ -30,7 +29,25 @@ DEFAULTS = {
     "sft": None,  # SFTConfig fields (model, lora, rank, epochs, ...); data and output are filled in
     "eval": None,  # {config: eval yaml, overrides: [...]} run with the law planner and the adapter
     "prompt_dir": None,
+    # A backbone trained here by behaviour cloning (see llawco.backbone); when given, SFT starts from it
+    # and every hf backend of the eval config runs it.
+    "backbone": None,
+    "answers": "letters",  # how the law planner answers the menu: letters, or option texts (small models)
+    # Law-set variants (the paper's ablations)
+    "laws_mode": "induced",  # induced | manual | induced+manual
+    "manual_laws": None,  # a law file written by hand
+    "inference_laws": None,  # None: the training laws; "manual": the manual file; or a law file path
+    "law_source": "failures",  # failures | mixed (lessons from successful episodes too)
+    "law_seed": None,  # a law-induction seed: the analyst sees a seeded share of the reasons
+    "law_sample": 0.8,
+    "with_laws": True,  # False: w/o Laws (ReAct prompt, no law-citing thought, in training and inference)
+    "rag": False,  # the eval prompt shows the most similar training example (w/o SFT + RAG)
+    "eval_dir": None,  # where the evaluation writes (default run_dir/eval)
+    "sft_cache": None,  # a folder of trained adapters keyed by their data and settings, shared by variants
+    "ablate": None,  # see llawco.ablate: variants, k values, seeds; `llawco run` runs them after the chain
 }
+CHOICES = {"laws_mode": ("induced", "manual", "induced+manual"), "law_source": ("failures", "mixed"),
+           "answers": ("letters", "texts")}
 
 
 def load_pipeline_config(path: str, overrides: list[str] = ()) -> dict:
@@ -48,6 +65,17 @@ def load_pipeline_config(path: str, overrides: list[str] = ()) -> dict:
         raise ValueError(f"tau must be in [0, 1], got {cfg['tau']}")
     if not isinstance(cfg["k"], int) or cfg["k"] < 1:
         raise ValueError(f"k must be a positive integer, got {cfg['k']!r}")
+    for key, allowed in CHOICES.items():
+        if cfg[key] not in allowed:
+            raise ValueError(f"{key} must be one of {', '.join(allowed)}, got {cfg[key]!r}")
+    needs_manual = cfg["laws_mode"] != "induced" or cfg["inference_laws"] == "manual"
+    if needs_manual and not cfg["manual_laws"]:
+        raise ValueError(f"laws_mode {cfg['laws_mode']!r} / inference_laws {cfg['inference_laws']!r} need "
+                         f"manual_laws: a law file")
+    if cfg["backbone"] is not None:
+        from llawco.backbone import backbone_config
+
+        cfg["backbone"] = backbone_config(cfg["backbone"])
     return cfg
 
 
@@ -64,9 +92,47 @@ def _analyst(cfg: dict):
 
 def paths(cfg: dict) -> dict[str, str]:
     d = cfg["run_dir"]
-    return {k: os.path.join(d, v) for k, v in {
+    out = {k: os.path.join(d, v) for k, v in {
         "traces": "traces", "reasons": "reasons.jsonl", "laws": "laws.yaml", "retained": "retained.jsonl",
-        "sft_data": "sft.jsonl", "sft": "sft", "eval": "eval"}.items()}
+        "sft_data": "sft.jsonl", "sft": "sft", "eval": "eval", "backbone": "backbone"}.items()}
+    if cfg.get("eval_dir"):
+        out["eval"] = cfg["eval_dir"]
+    if cfg.get("backbone") and cfg["backbone"].get("dir"):
+        out["backbone"] = cfg["backbone"]["dir"]
+    return out
+
+
+def _sft_settings(cfg: dict) -> dict:
+    return {**cfg["sft"], "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
+
+
+def sft_dir(cfg: dict) -> str:
+    """Where the adapter of this config lives: run_dir/sft, or a folder of the shared cache keyed by the
+    SFT data and settings (variants with the same data then train once)."""
+    p = paths(cfg)
+    if not cfg.get("sft_cache"):
+        return p["sft"]
+    key = stages.stage_key([p["sft_data"]], _sft_settings(cfg))[:16]
+    return os.path.join(cfg["sft_cache"], key)
+
+
+def _laws_for_training(cfg: dict, induced: list) -> list:
+    from llawco.laws import load_laws
+
+    if cfg["laws_mode"] == "induced":
+        return induced
+    manual = load_laws(cfg["manual_laws"])
+    if cfg["laws_mode"] == "manual":
+        return manual
+    names = {l.name for l in induced}
+    return induced + [l for l in manual if l.name not in names]
+
+
+def inference_laws(cfg: dict) -> str:
+    p = paths(cfg)
+    if cfg["inference_laws"] is None:
+        return p["laws"]
+    return cfg["manual_laws"] if cfg["inference_laws"] == "manual" else cfg["inference_laws"]
 
 
 def collect(cfg: dict, backends=None) -> str:
@@ -84,60 +150,120 @@ def collect(cfg: dict, backends=None) -> str:
 
 def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, backends=None) -> dict:
     """Run the chain (or the named stages); returns what each stage produced or that it was skipped."""
+    from llawco.laws import save_laws
+
     os.makedirs(cfg["run_dir"], exist_ok=True)
     p = paths(cfg)
     analyst = analyst or _analyst(cfg)
-    wanted = stages_to_run or ("collect", "analyze", "laws", "select", "reflect", "sft", "eval")
+    wanted = stages_to_run or ("collect", "backbone", "analyze", "laws", "select", "reflect", "sft", "eval")
     report: dict[str, object] = {}
     settings = {"analyst": cfg["analyst"], "tau": cfg["tau"]}
-    traces = collect(cfg, backends) if "collect" in wanted else (cfg["traces"] or p["traces"])
+    traces = cfg["traces"] or p["traces"]
+    if "collect" in wanted or not os.path.isdir(traces):
+        traces = collect(cfg, backends)
     report["traces"] = traces
+    model = None
+    if cfg["backbone"]:
+        from llawco import backbone
+
+        bb = cfg["backbone"]
+        bb_traces = bb["traces"] or traces
+        model = os.path.join(p["backbone"], "model")
+        if "backbone" in wanted:
+            ran = stages.cached_stage(model, [bb_traces], {k: v for k, v in bb.items() if k not in ("eval", "dir")},
+                                      lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir")))
+            report["backbone"] = "ran" if ran else "skipped"
+            if bb["eval"]:
+                results = backbone.evaluate(bb, model, os.path.join(p["backbone"], "eval"), backends)
+                report["backbone_eval"] = results["table"]
     if "analyze" in wanted:
-        ran = stages.cached_stage(p["reasons"], [traces], settings,
-                                  lambda: stages.analyze(traces, p["reasons"], analyst, cfg["tau"]))
+        mixed = cfg["law_source"] == "mixed"
+        ran = stages.cached_stage(p["reasons"], [traces], {**settings, "mixed": mixed},
+                                  lambda: stages.analyze(traces, p["reasons"], analyst, cfg["tau"], mixed))
         report["analyze"] = "ran" if ran else "skipped"
     if "laws" in wanted:
-        ran = stages.cached_stage(p["laws"], [p["reasons"]], {**settings, "k": cfg["k"]},
-                                  lambda: stages.summarize(p["reasons"], p["laws"], analyst, cfg["k"]))
+        law_settings = {**settings, "k": cfg["k"], "mode": cfg["laws_mode"], "seed": cfg["law_seed"],
+                        "sample": cfg["law_sample"]}
+        inputs = [p["reasons"]] + ([cfg["manual_laws"]] if cfg["laws_mode"] != "induced" else [])
+
+        def build_laws():
+            induced = ([] if cfg["laws_mode"] == "manual" else
+                       stages.summarize(p["reasons"], p["laws"], analyst, cfg["k"], cfg["law_seed"], cfg["law_sample"]))
+            save_laws(p["laws"], _laws_for_training(cfg, induced))
+
+        ran = stages.cached_stage(p["laws"], inputs, law_settings, build_laws)
         report["laws"] = "ran" if ran else "skipped"
     if "select" in wanted:
-        ran = stages.cached_stage(p["retained"], [traces, p["laws"]], {**settings, "filter": cfg["filter"]},
+        ran = stages.cached_stage(p["retained"], [traces, p["laws"]],
+                                  {**settings, "filter": cfg["filter"], "with_laws": cfg["with_laws"]},
                                   lambda: stages.select(traces, p["laws"], p["retained"], analyst, cfg["tau"],
-                                                        cfg["filter"]))
+                                                        cfg["filter"], cfg["with_laws"]))
         report["select"] = "ran" if ran else "skipped"
     if "reflect" in wanted:
-        system = load_template("system", cfg.get("prompt_dir")).safe_substitute().strip()
         agents = tuple(cfg["reflect_agents"]) if cfg["reflect_agents"] is not None else None
         counts = {}
 
         def build():
-            counts.update(stages.reflect(traces, p["laws"], p["retained"], p["sft_data"], analyst, system,
-                                         prompt_dir=cfg.get("prompt_dir"), agents=agents))
+            counts.update(stages.reflect(traces, p["laws"], p["retained"], p["sft_data"], analyst,
+                                         prompt_dir=cfg.get("prompt_dir"), agents=agents, answers=cfg["answers"],
+                                         with_laws=cfg["with_laws"]))
 
         ran = stages.cached_stage(p["sft_data"], [traces, p["laws"], p["retained"]],
-                                  {**settings, "agents": agents}, build)
+                                  {**settings, "agents": agents, "answers": cfg["answers"],
+                                   "with_laws": cfg["with_laws"]}, build)
         report["reflect"] = counts if ran else "skipped"
-    if "sft" in wanted and cfg["sft"]:
-        from llawco.sft import SFTConfig, train
+    tuned = None
+    if cfg["sft"]:
+        tuned = sft_dir(cfg)
+        if "sft" in wanted:
+            from llawco.sft import SFTConfig, train
 
-        sft_cfg = SFTConfig(**{**cfg["sft"], "data": p["sft_data"], "output": p["sft"]})
-        ran = stages.cached_stage(p["sft"], [p["sft_data"]], dict(cfg["sft"]), lambda: train(sft_cfg))
-        report["sft"] = "ran" if ran else "skipped"
+            base = model or cfg["sft"].get("model")
+            if not base:
+                raise ValueError("sft.model is missing (or give a backbone): the model to fine-tune")
+            sft_cfg = SFTConfig(**{**cfg["sft"], "model": base, "data": p["sft_data"], "output": tuned})
+            ran = stages.cached_stage(tuned, [p["sft_data"]], _sft_settings(cfg), lambda: train(sft_cfg))
+            report["sft"] = "ran" if ran else "skipped"
     if "eval" in wanted and cfg["eval"]:
-        from agents.config import load_config
-        from agents.harness import Harness
-
-        overrides = list(cfg["eval"].get("overrides", [])) + [f"output={p['eval']}"]
-        eval_cfg = load_config(cfg["eval"]["config"], overrides)
-        for seat in eval_cfg["agents"]:
-            if seat["planner"] == "llawco":
-                seat.setdefault("options", {})["laws"] = p["laws"]
-                backend = eval_cfg["backends"].get(seat.get("backend"), {})
-                if cfg["sft"] and backend.get("type") == "hf":  # the law planner runs on the tuned model
-                    if cfg["sft"].get("lora", True):
-                        backend["adapter"] = os.path.join(p["sft"], "adapter")
-                    else:
-                        backend["model"] = os.path.join(p["sft"], "model")
-        results = Harness(eval_cfg, backends).run(progress=True)
+        results = evaluate(cfg, model, tuned, backends)
         report["eval"] = results["table"]
     return report
+
+
+def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
+    """The eval config of a pipeline config: law planner seats get the law file (and the retrieval data),
+    hf backends run the backbone with the tuned adapter; w/o Laws turns law seats into ReAct seats."""
+    from agents.config import load_config
+
+    p = paths(cfg)
+    overrides = list(cfg["eval"].get("overrides", [])) + [f"output={p['eval']}"]
+    eval_cfg = load_config(cfg["eval"]["config"], overrides)
+    for seat in eval_cfg["agents"]:
+        if seat["planner"] != "llawco":
+            continue
+        options = seat.setdefault("options", {})
+        options.setdefault("answers", cfg["answers"])
+        if cfg["with_laws"]:
+            options["laws"] = inference_laws(cfg)
+            if cfg["rag"]:
+                options["examples"] = p["sft_data"]
+        else:
+            seat["planner"] = "react"
+            options.pop("laws", None)
+        backend = eval_cfg["backends"].get(seat.get("backend"), {})
+        if backend.get("type") != "hf":
+            continue
+        if model:
+            backend["model"] = model
+        if tuned:  # the law planner runs on the tuned model
+            if cfg["sft"].get("lora", True):
+                backend["adapter"] = os.path.join(tuned, "adapter")
+            else:
+                backend["model"] = os.path.join(tuned, "model")
+    return eval_cfg
+
+
+def evaluate(cfg: dict, model: str | None, tuned: str | None, backends=None) -> dict:
+    from agents.harness import Harness
+
+    return Harness(eval_config(cfg, model, tuned), backends).run(progress=True)

@@ -35,6 +35,9 @@ class SFTConfig:
     seed: int = 0
     merge: bool = False
     max_steps: int = -1
+    # > 0: also learn the prompt text, with this weight on its mean token loss next to the answer's. A model
+    # trained from scratch learns to read its observations much sooner this way (behaviour cloning).
+    prompt_loss_weight: float = 0.0
 
 
 def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
@@ -52,6 +55,18 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
         raise ValueError("the loss mask is empty: the chat template marks no assistant tokens")
     labels = [t if m else IGNORE for t, m in zip(ids, mask)]
     return {"input_ids": ids[-max_length:], "labels": labels[-max_length:]}
+
+
+def _weighted_loss(logits, input_ids, labels, attention_mask, prompt_weight: float):
+    """Mean next-token loss on the answer plus `prompt_weight` times the mean loss on the prompt."""
+    import torch.nn.functional as F
+
+    logits, targets = logits[:, :-1].float(), input_ids[:, 1:]
+    answer = labels[:, 1:] != IGNORE
+    prompt = (attention_mask[:, 1:] == 1) & ~answer
+    ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), targets.reshape(-1), reduction="none").view_as(targets)
+    loss = (ce * answer).sum() / answer.sum().clamp(min=1)
+    return loss + prompt_weight * (ce * prompt).sum() / prompt.sum().clamp(min=1)
 
 
 def load_rows(path: str) -> list[dict]:
@@ -98,7 +113,18 @@ def train(cfg: SFTConfig) -> str:
         data_seed=cfg.seed, use_cpu=True, save_strategy="no", report_to=[], logging_steps=10,
         warmup_steps=0, remove_unused_columns=False, disable_tqdm=False,
     )
-    Trainer(model=model, args=args, train_dataset=data, data_collator=_collate(tokenizer.pad_token_id)).train()
+    trainer_class = Trainer
+    if cfg.prompt_loss_weight > 0:
+        class WeightedTrainer(Trainer):
+            def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
+                labels = inputs.pop("labels")
+                out = model(**inputs)
+                loss = _weighted_loss(out.logits, inputs["input_ids"], labels, inputs["attention_mask"],
+                                      cfg.prompt_loss_weight)
+                return (loss, out) if return_outputs else loss
+
+        trainer_class = WeightedTrainer
+    trainer_class(model=model, args=args, train_dataset=data, data_collator=_collate(tokenizer.pad_token_id)).train()
     adapter_dir = os.path.join(cfg.output, "adapter" if cfg.lora else "model")
     model.save_pretrained(adapter_dir)
     tokenizer.save_pretrained(adapter_dir)

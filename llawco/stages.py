@@ -6,12 +6,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import random
 import warnings
 from typing import Callable
 
-from agents.planners import load_template
+from jaxworld.text.menu import MESSAGE_PREFIX
 from llawco.analysts import history_for
-from llawco.laws import Law, LawWarning, cited_law, laws_text, load_laws, save_laws
+from llawco.laws import Law, LawWarning, cited_law, load_laws, save_laws
 from llawco.traces import command_text, load_records, split
 
 
@@ -28,10 +29,15 @@ def _file_hash(path: str) -> str:
     return h.hexdigest()
 
 
+def stage_key(inputs: list[str], settings: dict) -> str:
+    """Hash of a stage's input files and settings."""
+    return hashlib.sha256(json.dumps({"inputs": [_file_hash(p) for p in inputs], "settings": settings},
+                                     sort_keys=True, default=str).encode()).hexdigest()
+
+
 def cached_stage(out: str, inputs: list[str], settings: dict, build: Callable[[], None]) -> bool:
     """Run `build` unless `out` exists with the same inputs and settings. Returns True when it ran."""
-    key = hashlib.sha256(json.dumps({"inputs": [_file_hash(p) for p in inputs], "settings": settings},
-                                    sort_keys=True, default=str).encode()).hexdigest()
+    key = stage_key(inputs, settings)
     meta = out.rstrip("/") + ".meta.json"
     if os.path.exists(out) and os.path.exists(meta):
         with open(meta) as f:
@@ -56,18 +62,30 @@ def read_jsonl(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def analyze(traces: str, out: str, analyst, tau: float) -> int:
-    """Stage 1: a failure reason for each failed episode (rho < tau). Returns how many."""
-    failed, _ = split(load_records(traces), tau)
-    rows = [{"episode_id": r["episode_id"], "rho": r["metrics"]["transport_rate"],
+def analyze(traces: str, out: str, analyst, tau: float, mixed: bool = False) -> int:
+    """Stage 1: a failure reason for each failed episode (rho < tau); with `mixed`, also a lesson from each
+    successful one (the Mixed Laws variant). Returns how many rows."""
+    failed, good = split(load_records(traces), tau)
+    rows = [{"episode_id": r["episode_id"], "rho": r["metrics"]["transport_rate"], "failed": True,
              "reason": analyst.failure_reason(r)} for r in failed]
+    if mixed:
+        rows += [{"episode_id": r["episode_id"], "rho": r["metrics"]["transport_rate"], "failed": False,
+                  "reason": analyst.success_lesson(r)} for r in good]
     _write_jsonl(out, rows)
     return len(rows)
 
 
-def summarize(reasons_path: str, out: str, analyst, k: int) -> list[Law]:
-    """Stage 2: at most k laws from all failure reasons, saved as an editable law file."""
+def summarize(reasons_path: str, out: str, analyst, k: int, seed: int | None = None,
+              sample: float = 0.8) -> list[Law]:
+    """Stage 2: at most k laws from all failure reasons, saved as an editable law file.
+
+    `seed`: a law-induction seed. The analyst then sees a random share `sample` of the reasons (drawn with
+    that seed, in their original order), so that seeds give law sets whose stability can be compared.
+    """
     reasons = [(r["episode_id"], r["reason"]) for r in read_jsonl(reasons_path)]
+    if seed is not None and reasons:
+        keep = sorted(random.Random(seed).sample(range(len(reasons)), max(1, round(sample * len(reasons)))))
+        reasons = [reasons[i] for i in keep]
     if not reasons:
         raise ValueError(f"{reasons_path}: no failed episodes, so no failure reasons to learn laws from "
                          f"(lower tau or collect more episodes)")
@@ -80,31 +98,44 @@ def summarize(reasons_path: str, out: str, analyst, k: int) -> list[Law]:
     return laws
 
 
-def select(traces: str, laws_path: str, out: str, analyst, tau: float, use_filter: bool = True) -> int:
-    """Stage 3: keep successful episodes that follow the laws (all episodes when `use_filter` is False)."""
-    laws = load_laws(laws_path)
+def select(traces: str, laws_path: str, out: str, analyst, tau: float, use_filter: bool = True,
+           use_laws: bool = True) -> int:
+    """Stage 3: keep successful episodes that follow the laws (all episodes when `use_filter` is False;
+    every successful one when `use_laws` is False, the w/o Laws variant)."""
+    laws = load_laws(laws_path) if use_laws else []
     records = load_records(traces)
     _, good = split(records, tau)
     rows = []
     for r in (good if use_filter else records):
-        aligned, why = analyst.aligned(r, laws) if use_filter else (True, "not filtered")
+        if not use_filter:
+            aligned, why = True, "not filtered"
+        elif not use_laws:
+            aligned, why = True, "successful (laws not used)"
+        else:
+            aligned, why = analyst.aligned(r, laws)
         rows.append({"episode_id": r["episode_id"], "aligned": aligned, "reason": why})
     _write_jsonl(out, rows)
     return sum(r["aligned"] for r in rows)
 
 
-def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, system_prompt: str,
-            inference_template: str = "llawco_inference", prompt_dir: str | None = None,
-            agents: tuple[int, ...] | None = None) -> dict:
+def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, prompt_dir: str | None = None,
+            agents: tuple[int, ...] | None = None, answers: str = "letters", with_laws: bool = True) -> dict:
     """Stage 4: for every step of every retained episode, a thought citing exactly one law by its exact name.
 
     A thought that cites none or an unknown law is asked for once more, then dropped and counted.
-    Each row is an SFT example: system, user (observation + laws), assistant (thought + action).
+    Each row is an SFT example in the law planner's own prompt: system, user (laws + observation),
+    assistant (`Thought: ...` then `Action: ` and the option's letter or text, as `answers` says).
+    `with_laws=False` writes the w/o Laws data instead: the ReAct prompt, the action alone.
     """
-    laws = load_laws(laws_path)
+    from agents.planners import LLMPlanner
+    from llawco.inference import LLawCoPlanner
+
+    laws = load_laws(laws_path) if with_laws else []
     keep = {r["episode_id"] for r in read_jsonl(retained_path) if r["aligned"]}
-    template = load_template(inference_template, prompt_dir)
-    rows, dropped, regenerated = [], 0, 0
+    planner = (LLawCoPlanner(law_set=laws, answers=answers, prompt_dir=prompt_dir) if with_laws
+               else LLMPlanner(answers=answers, prompt_dir=prompt_dir))
+    system = planner.system()
+    rows, dropped, regenerated, unlisted = [], 0, 0, 0
     for rec in load_records(traces):
         if rec["episode_id"] not in keep:
             continue
@@ -117,6 +148,16 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
             if not d.get("prompt"):
                 continue  # no observation recorded for this step (e.g. a JAX seat without prompts)
             action = command_text(rec["episode_id"], d["command"])
+            answer = answer_of(d["prompt"], action, answers)
+            if answer is None:
+                unlisted += 1  # the action taken is not on the menu shown (e.g. a wait): nothing to imitate
+                continue
+            if not with_laws:
+                rows.append({"episode_id": rec["episode_id"], "agent": a, "index": d.get("index"), "law": None,
+                             "messages": [{"role": "system", "content": system},
+                                          {"role": "user", "content": planner.user_prompt(d["prompt"], a)},
+                                          {"role": "assistant", "content": answer}]})
+                continue
             history = history_for(rec, a, seen[a] - 1)
             thought, law = None, None
             for attempt in range(2):
@@ -128,24 +169,25 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
             if law is None:
                 dropped += 1
                 continue
-            letter = _letter_of(d["prompt"], action)
-            user = template.safe_substitute(laws=laws_text(laws), observation=d["prompt"])
             rows.append({"episode_id": rec["episode_id"], "agent": a, "index": d.get("index"), "law": law.name,
-                         "messages": [{"role": "system", "content": system_prompt},
-                                      {"role": "user", "content": user},
-                                      {"role": "assistant", "content": f"Thought: {thought}\nAction: {letter}"}]})
+                         "observation": d["prompt"], "messages": [{"role": "system", "content": system},
+                                      {"role": "user", "content": planner.user_prompt(d["prompt"], a)},
+                                      {"role": "assistant", "content": f"Thought: {thought}\nAction: {answer}"}]})
     _write_jsonl(out, rows)
-    return {"examples": len(rows), "dropped": dropped, "regenerated": regenerated}
+    return {"examples": len(rows), "dropped": dropped, "regenerated": regenerated, "unlisted": unlisted}
 
 
-def _letter_of(prompt: str, action: str) -> str:
-    """The menu letter of `action` in a rendered prompt (the action text itself if it is not listed)."""
+def answer_of(prompt: str, action: str, answers: str = "letters") -> str | None:
+    """How `action` is answered on the menu of a rendered prompt: its letter or its option text;
+    None when the menu does not list it."""
     action = action.strip()
+    if action.startswith(MESSAGE_PREFIX):
+        return action  # a written-out message: the parser reads it as such
     for line in prompt.splitlines():
         letter, _, text = line.partition(". ")
         if not (letter.isalpha() and letter.isupper() and len(letter) <= 2):
             continue
         text = text.strip()
         if text == action or text.startswith(action + " <"):  # `explore current room <Kitchen> (2000)`
-            return letter
-    return action  # e.g. a written-out message: the parser reads it as such
+            return letter if answers == "letters" else text
+    return None

@@ -203,3 +203,53 @@ def test_seat_options_are_part_of_the_config_hash(tmp_path):
     assert ha.config_hash != hb.config_hash
     assert hb.config["agents"][0]["options"] == {"sampling": {"temperature": 0.3}}  # not consumed
     assert hb.planners[0].sampling.temperature == 0.3
+
+
+def test_planner_answers_letters_or_option_texts():
+    from agents.planners import Decision, make_planner
+    from jaxworld import types as T
+    from jaxworld.text.menu import Command, Option
+    from llawco.laws import Law
+
+    menu = [Option("A", "explore current room <Office> (1000)", Command(T.Skill.EXPLORE)),
+            Option("B", "transport objects I'm holding to the bed", Command(T.Skill.TRANSPORT))]
+    d = Decision("e", 0, 0, "obs", 1)
+    texts = make_planner("react", constrained=True, answers="texts")
+    assert texts.allowed(menu) == tuple(o.text for o in menu)
+    assert "written exactly as in the list" in texts.action_request(d, menu).messages[1][1]
+    assert make_planner("react", constrained=True).allowed(menu) == ("A", "B")
+    assert make_planner("react").allowed(menu) is None
+    open_message = menu + [Option("C", "send a message: <your message>", Command(T.Skill.SEND_MESSAGE), (), True)]
+    assert texts.allowed(open_message) is None  # the message text cannot be chosen from a list
+    law = make_planner("llawco", law_set=[Law("Keep Moving", "Go.")], constrained=True, answers="texts")
+    r = law.action_request(d, menu)
+    assert r.allowed == tuple(o.text for o in menu) and r.answer_after == "Action:"
+    assert "Action: <option>" in r.messages[1][1]
+    with pytest.raises(ValueError, match="answers must be one of letters, texts"):
+        make_planner("react", answers="numbers")
+
+
+def test_constrained_answers_come_from_each_decisions_own_menu(tmp_path):
+    """Regression: the allowed answers of every request are the options of that agent's own menu (they once
+    came from the last menu built in the round)."""
+    seen = []
+
+    def last_option(request):
+        seen.append(all(f". {a}" in request.messages[-1][1] for a in request.allowed))
+        return request.allowed[-1]
+
+    cfg = {"name": "c", "split": "tdw24-test", "episodes": 4, "batch_size": 4, "style": "compact",
+           "agents": [{"planner": "react", "backend": "s", "options": {"constrained": True, "answers": "texts"}},
+                      {"planner": "heuristic"}], "world": {"max_frames": 300}, "output": str(tmp_path)}
+    results = Harness(cfg, {"s": ScriptedBackend(last_option)}).run(progress=False)
+    assert seen and all(seen)
+    assert results["summary"]["Total"]["parse_failures"]["mean"] == 0.0
+
+
+def test_backend_option_errors_name_the_field():
+    from agents.config import build_backends
+
+    with pytest.raises(ValueError, match=r"backends.m: unknown option\(s\) \['allowed_decodng'\]; allowed: .*allowed_decoding"):
+        build_backends({"m": {"type": "hf", "model": "x", "allowed_decodng": "greedy"}})
+    with pytest.raises(ValueError, match=r"backends.m: missing option\(s\) \['model'\]"):
+        build_backends({"m": {"type": "openai"}})

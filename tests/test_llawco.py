@@ -108,7 +108,7 @@ def test_stages_with_a_scripted_llm_analyst(tmp_path, traces):
     kept = stages.select(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), analyst, tau=0.3)
     assert kept >= 1
     counts = stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"),
-                            str(tmp_path / "sft.jsonl"), analyst, "SYSTEM")
+                            str(tmp_path / "sft.jsonl"), analyst)
     assert counts["examples"] > 0 and counts["regenerated"] > 0
     sft = stages.read_jsonl(str(tmp_path / "sft.jsonl"))
     assert all(r["law"] == "Divide the Rooms" for r in sft)
@@ -229,3 +229,117 @@ def test_law_stability_tools(tmp_path, traces):
     table = law_sets_side_by_side([str(tmp_path / "s0.yaml"), str(tmp_path / "s1.yaml")])
     assert "| 1 | Prioritize Containers | Prioritize Containers |" in table and "| 2 | Divide the Rooms |  |" in table
     assert first_step_agreement([traces, traces]) == {(0, 1): 1.0}
+
+
+def _law_following_model(request):
+    """A scripted law planner: cites the first law of its prompt; fetches containers when a law says so."""
+    text = request.messages[-1][1]
+    names = [line[2:].split(":", 1)[0] for line in text.splitlines() if line.startswith("- ")]
+    letter = "A"
+    if "Prioritize Containers" in text:
+        for line in text.splitlines():
+            if ". go grasp container" in line:
+                letter = line.split(".", 1)[0]
+                break
+    return f"Thought: {names[0] if names else 'none'} applies.\nAction: {letter}"
+
+
+def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
+    from agents.llm.scripted import ScriptedBackend
+    from llawco import ablate
+    from llawco.pipeline import load_pipeline_config, run
+
+    evaluate = {"name": "e", "split": "tdw24-test", "episodes": 3, "batch_size": 3, "style": "compact",
+                "agents": [{"planner": "llawco", "backend": "m"}, {"planner": "heuristic"}],
+                "backends": {"m": {"type": "scripted"}}, "world": {"max_frames": 400}}
+    (tmp_path / "eval.yaml").write_text(yaml.safe_dump(evaluate))
+    save_laws(str(tmp_path / "manual.yaml"), [Law("Prioritize Containers", "Fetch a container first.")])
+    pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "traces": traces, "tau": 0.3, "k": 5,
+            "analyst": {"kind": "rules", "max_break_rate": 1.0}, "manual_laws": str(tmp_path / "manual.yaml"),
+            "eval": {"config": str(tmp_path / "eval.yaml")},
+            "ablate": {"variants": ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws"],
+                       "k": [3, 5], "seeds": [1], "study_queries": 4}}
+    (tmp_path / "pipe.yaml").write_text(yaml.safe_dump(pipe))
+    cfg = load_pipeline_config(str(tmp_path / "pipe.yaml"))
+    backends = {"m": ScriptedBackend(_law_following_model)}
+    run(cfg, backends=backends)
+    results = ablate.run(cfg, backends=backends, progress=False)
+    v = results["variants"]
+    assert list(v) == ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws", "k3", "k5", "seed1"]
+    assert v["full"]["transport_rate"]["diff"] is None
+    # Without SFT in this config, w/o SFT is Full again: the paired difference is exactly zero.
+    assert v["no_sft"]["transport_rate"]["diff"] == 0.0 and v["no_sft"]["transport_rate"]["paired"] == 3
+    assert v["k5"]["run_dir"] == cfg["run_dir"] and v["manual_laws_inf"]["run_dir"] == cfg["run_dir"]
+    with open(os.path.join(v["no_laws"]["eval"], "results.json")) as f:
+        assert json.load(f)["config"]["agents"][0]["planner"] == "react"
+    out = tmp_path / "run" / "ablations"
+    md = (out / "ablations.md").read_text()
+    assert "| LLawCo (Full) | 3 |" in md and "Δ" in md and "| w/ Manual Laws | 3 |" in md
+    assert (out / "ablations.png").stat().st_size > 1000 and (out / "k_sweep.png").stat().st_size > 1000
+    studies = results["studies"]
+    assert set(studies["first_step_agreement"]) == {"full vs seed1"}
+    assert sum(studies["intervention"]["original"]["actions"].values()) == 4
+    assert load_laws(str(out / "manual_laws" / "laws.yaml")) == load_laws(str(tmp_path / "manual.yaml"))
+    mixed = stages.read_jsonl(str(out / "mixed_laws" / "reasons.jsonl"))
+    assert any(not r["failed"] for r in mixed) and any(r["failed"] for r in mixed)
+    again = ablate.run(cfg, backends=backends, progress=False)  # everything cached: the same table
+    assert again["table"] == results["table"]
+
+
+def test_paired_differences_to_full():
+    from llawco.ablate import summarize
+
+    full = {"a": {"transport_rate": 0.5, "success": 0}, "b": {"transport_rate": 1.0, "success": 1}}
+    other = {"a": {"transport_rate": 0.7, "success": 1}, "b": {"transport_rate": 1.0, "success": 1},
+             "c": {"transport_rate": 0.0, "success": 0}}
+    s = summarize({"full": full, "other": other})
+    assert s["other"]["transport_rate"]["paired"] == 2  # episode c has no partner in Full
+    assert abs(s["other"]["transport_rate"]["diff"] - 0.1) < 1e-9
+    assert s["other"]["success"]["diff"] == 0.5 and s["other"]["transport_rate"]["n"] == 3
+
+
+def test_ablation_config_errors(tmp_path):
+    from llawco.ablate import ablate_config
+
+    base = {"run_dir": str(tmp_path), "eval": {"config": "x.yaml"}, "manual_laws": None}
+    with pytest.raises(ValueError, match="ablate.variants: unknown \\['w/o everything'\\]"):
+        ablate_config({**base, "ablate": {"variants": ["w/o everything"]}})
+    with pytest.raises(ValueError, match="manual_laws"):
+        ablate_config({**base, "ablate": {"variants": ["manual_laws"]}})
+    with pytest.raises(ValueError, match="ablate.k"):
+        ablate_config({**base, "ablate": {"variants": ["full"], "k": [0]}})
+
+
+def test_imitation_rows_answer_with_an_option_of_their_menu(traces):
+    from llawco.backbone import imitation_rows
+
+    rows = imitation_rows(traces, "texts")
+    assert len(rows) > 20
+    for r in rows:
+        system, user, answer = (m["content"] for m in r["messages"])
+        assert any(line.endswith(". " + answer) for line in user.splitlines()), answer
+        assert "Answer with one option, written exactly as in the list of options." in user
+    letters = imitation_rows(traces, "letters", max_examples=10, seed=3)
+    assert len(letters) == 10 and all(r["messages"][2]["content"].isalpha() for r in letters)
+    assert letters == imitation_rows(traces, "letters", max_examples=10, seed=3)
+
+
+def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
+    """A tiny backbone built by behaviour cloning loads and plays through the harness (no quality claim)."""
+    from llawco import backbone
+
+    cfg = backbone.backbone_config({"max_examples": 24, "model": {"episodes": 2, "rounds": 3, "hidden": 32,
+                                                                  "layers": 2, "vocab_size": 600},
+                                    "sft": {"max_steps": 3, "batch_size": 4, "max_length": 768}})
+    model = backbone.build(cfg, traces, str(tmp_path / "bb"))
+    evaluate = {"name": "bb", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
+                "agents": [{"planner": "react", "backend": "m", "options": {"constrained": True, "answers": "texts"}},
+                           {"planner": "heuristic"}],
+                "backends": {"m": {"type": "hf", "model": "unused", "allowed_decoding": "greedy"}},
+                "world": {"max_frames": 300}, "sampling": {"temperature": 0.0}}
+    (tmp_path / "eval.yaml").write_text(yaml.safe_dump(evaluate))
+    results = backbone.evaluate({**cfg, "eval": {"config": str(tmp_path / "eval.yaml")}}, model, str(tmp_path / "ev"))
+    assert results["statuses"]["backend_error"] == 0
+    assert results["summary"]["Total"]["parse_failures"]["mean"] == 0.0  # decoding stays on the menu
+    with pytest.raises(ValueError, match="backbone: unknown key"):
+        backbone.backbone_config({"epochs": 3})

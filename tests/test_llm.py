@@ -49,6 +49,61 @@ def test_allowed_answers_are_scored_not_parsed(hf):
     assert r.text in ("A", "B", "C") and r.finish_reason == "choice"
 
 
+def test_allowed_answers_scored_match_an_exhaustive_search(hf):
+    """Scoring several requests in shared batches gives each request the answer it gets alone, and that
+    answer has the highest summed log-likelihood (checked by hand here)."""
+    import torch
+
+    options = ("go to <Kitchen> (2000)", "explore current room <Office> (1000)", "transport objects to the bed")
+    reqs = [chat(f"state {i}: what now?", allowed=options[: 2 + i % 2]) for i in range(5)]
+    together = [r.text for r in hf.generate(reqs)]
+    assert together == [hf.generate([r])[0].text for r in reqs]
+    prompt = hf._encode(hf.prompt_text(reqs[1]))
+    best = []
+    for a in reqs[1].allowed:
+        ans = hf.tokenizer(a, add_special_tokens=False)["input_ids"]
+        with torch.no_grad():
+            logp = torch.log_softmax(hf.model(input_ids=torch.tensor([prompt + ans])).logits[0], -1)
+        best.append(sum(float(logp[len(prompt) - 1 + k, t]) for k, t in enumerate(ans)))
+    assert together[1] == reqs[1].allowed[max(range(len(best)), key=lambda j: (best[j], -j))]
+
+
+def test_greedy_choice_decodes_through_the_answers_prefix_tree(tiny_model):
+    import torch
+
+    greedy = HFBackend(tiny_model, batch_size=3, allowed_decoding="greedy")
+    options = ("go to <Kitchen> (2000)", "go to <Office> (1000)", "go grasp target object <apple> (7)", "transport")
+    reqs = [chat(f"state {i}", allowed=options) for i in range(4)]
+    out = greedy.generate(reqs)
+    assert all(r.text in options and r.finish_reason == "choice" for r in out)
+    assert [r.text for r in out] == [greedy.generate([r])[0].text for r in reqs]
+    # By hand for one request: follow the argmax among the tokens that continue some answer.
+    prompt = greedy._encode(greedy.prompt_text(reqs[0]))
+    toks = {a: greedy.tokenizer(a, add_special_tokens=False)["input_ids"] for a in options}
+    alive, done = list(options), []
+    while len(alive) > 1:
+        with torch.no_grad():
+            logits = greedy.model(input_ids=torch.tensor([prompt + done])).logits[0, -1]
+        nxt = {toks[a][len(done)] if len(done) < len(toks[a]) else greedy.tokenizer.eos_token_id for a in alive}
+        pick = max(nxt, key=lambda t: float(logits[t]))
+        alive = [a for a in alive if (toks[a][len(done)] if len(done) < len(toks[a]) else greedy.tokenizer.eos_token_id) == pick]
+        done.append(pick)
+    assert out[0].text == alive[0]
+    with pytest.raises(ValueError, match="allowed_decoding must be score or greedy"):
+        HFBackend(tiny_model, allowed_decoding="beam")
+
+
+def test_think_then_answer_among_allowed(hf):
+    """`answer_after`: a free thought up to the marker, then an allowed answer after it."""
+    s = Sampling(temperature=0.0, max_tokens=12)
+    r = Request.chat([{"role": "user", "content": "Thought then action."}], s, 0, ("A", "B"), "Action:")
+    out = hf.generate([r])[0]
+    thought, _, answer = out.text.rpartition("Action: ")
+    assert answer in ("A", "B") and out.finish_reason == "choice" and "Action:" not in thought
+    with pytest.raises(ValueError, match="answer_after needs allowed answers"):
+        Request(answer_after="Action:")
+
+
 def test_cache_hits_and_skips_unseeded_samples(tmp_path):
     calls = []
     inner = ScriptedBackend(lambda r: calls.append(1) or "A")
@@ -75,12 +130,29 @@ def server(hf):
 def test_openai_backend_over_http_matches_local(hf, server):
     url = f"http://127.0.0.1:{server.server_address[1]}/v1"
     remote = OpenAIBackend("tiny", [url, url], concurrency=4, timeout=30)
-    reqs = [chat(f"obs {i}") for i in range(5)] + [chat("pick", allowed=("A", "B"))]
+    think = Request.chat([{"role": "user", "content": "think, then pick"}], Sampling(temperature=0.0, max_tokens=6),
+                         0, ("go to <Kitchen> (2000)", "explore"), "Action:")
+    reqs = [chat(f"obs {i}") for i in range(5)] + [chat("pick", allowed=("A", "B")), think]
     got = remote.generate(reqs)
     want = hf.generate(reqs)
     assert [g.text for g in got] == [w.text for w in want]
     assert got[0].prompt_tokens == want[0].prompt_tokens
     assert remote.constraint_violations == 0
+
+
+def test_openai_constraint_for_a_thought_then_an_allowed_answer():
+    """vLLM gets a regex: any thought, then the marker and one of the allowed answers, escaped."""
+    import re
+
+    from agents.llm.openai_backend import _answer_part, _constraint
+
+    r = Request.chat([{"role": "user", "content": "x"}], GREEDY, 0, ("go to <Office> (1000)", "put a (1) into b (2)"),
+                     "Action:")
+    pattern = _constraint(r)["structured_outputs"]["regex"]
+    assert re.fullmatch(pattern, "Thought: Plan First.\nAction: put a (1) into b (2)")
+    assert not re.fullmatch(pattern, "Thought: ...\nAction: go to <Office> (9999)")
+    assert _answer_part(r, "Thought: t\nAction: go to <Office> (1000)") == "go to <Office> (1000)"
+    assert _constraint(chat("x", allowed=("A",)))["guided_choice"] == ["A"] and _constraint(chat("x")) is None
 
 
 def test_openai_backend_gives_up_with_a_backend_error():

@@ -42,12 +42,19 @@ class Request:
     sampling: Sampling = Sampling()
     seed: int | None = None
     allowed: tuple[str, ...] | None = None  # the answer must be one of these
+    # With `allowed`: think first. The model writes freely up to this marker (e.g. "Action:"), then the
+    # answer after it is one of `allowed` (a law-citing thought, then a constrained action).
+    answer_after: str | None = None
+
+    def __post_init__(self):
+        if self.answer_after is not None and not self.allowed:
+            raise ValueError("Request.answer_after needs allowed answers")
 
     @staticmethod
     def chat(messages: Sequence[dict], sampling: Sampling = Sampling(), seed: int | None = None,
-             allowed: Sequence[str] | None = None) -> "Request":
+             allowed: Sequence[str] | None = None, answer_after: str | None = None) -> "Request":
         return Request(tuple((m["role"], m["content"]) for m in messages), None, sampling, seed,
-                       tuple(allowed) if allowed is not None else None)
+                       tuple(allowed) if allowed is not None else None, answer_after)
 
     def message_dicts(self) -> list[dict]:
         return [{"role": r, "content": c} for r, c in self.messages]
@@ -57,6 +64,8 @@ class Request:
             "model": model, "messages": self.messages, "prompt": self.prompt,
             "sampling": dataclasses.asdict(self.sampling), "seed": self.seed, "allowed": self.allowed,
         }
+        if self.answer_after is not None:  # keys of older caches stay valid
+            payload["answer_after"] = self.answer_after
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 

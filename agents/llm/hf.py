@@ -5,12 +5,15 @@
   sampled row draws from its own `torch.Generator` seeded by the request, so an answer does not depend on
   which other requests share its batch.
 - `allowed` answers are scored by log-likelihood (sum over the answer's tokens) and the best is returned:
-  no parse failure is possible.
+  no parse failure is possible. `allowed_decoding: greedy` instead decodes greedily through the prefix tree
+  of the allowed answers (what vLLM's `choice` does): one short batched decode, stopping as soon as one
+  answer is left, and no bias towards short answers from an uncertain model.
 - An optional peft LoRA adapter is loaded on top of the base model.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import Sequence
 
@@ -21,7 +24,10 @@ from agents.llm.base import BackendError, Request, Response
 
 class HFBackend:
     def __init__(self, model: str, adapter: str | None = None, batch_size: int = 32, device: str = "cpu",
-                 dtype: str = "float32", max_prompt_tokens: int = 4096):
+                 dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score"):
+        if allowed_decoding not in ("score", "greedy"):
+            raise ValueError(f"hf allowed_decoding must be score or greedy, got {allowed_decoding!r}")
+        self.allowed_decoding = allowed_decoding
         from transformers import AutoModelForCausalLM, AutoTokenizer
 
         offline = os.environ.get("HF_HUB_OFFLINE") == "1" or os.path.isdir(model)
@@ -58,17 +64,34 @@ class HFBackend:
     # -- public
     def generate(self, requests: Sequence[Request]) -> list[Response]:
         out: list[Response | None] = [None] * len(requests)
-        free = [i for i, r in enumerate(requests) if r.allowed is None]
-        scored = [i for i, r in enumerate(requests) if r.allowed is not None]
-        prompts = {i: self._encode(self.prompt_text(requests[i])) for i in range(len(requests))}
-        for i in scored:
-            out[i] = self._choose(prompts[i], requests[i].allowed)
+        prompts = {i: self._encode(self.prompt_text(r)) for i, r in enumerate(requests)}
+        free = [i for i, r in enumerate(requests) if r.allowed is None or r.answer_after is not None]
+        # Thinking first: free text up to the marker, then the answer is scored after it.
+        think = {i: dataclasses.replace(requests[i], sampling=dataclasses.replace(
+                     requests[i].sampling, stop=tuple(requests[i].sampling.stop) + (requests[i].answer_after,)))
+                 for i in free if requests[i].answer_after is not None}
         # Length-sorted batches waste less padding.
         free.sort(key=lambda i: len(prompts[i]))
         for lo in range(0, len(free), self.batch_size):
             chunk = free[lo: lo + self.batch_size]
-            for i, resp in zip(chunk, self._generate([prompts[i] for i in chunk], [requests[i] for i in chunk])):
+            for i, resp in zip(chunk, self._generate([prompts[i] for i in chunk], [think.get(i, requests[i]) for i in chunk])):
                 out[i] = resp
+        scored = [i for i, r in enumerate(requests) if r.allowed is not None]
+        contexts = {}
+        for i in scored:
+            if i in think:
+                # The answer follows the marker after a space, as written in training data ("Action: B").
+                lead = out[i].text.rstrip() + ("\n" if out[i].text.strip() else "") + requests[i].answer_after
+                contexts[i] = (lead, self._encode(self.prompt_text(requests[i]) + lead), " ")
+            else:
+                contexts[i] = ("", prompts[i], "")
+        choose = self._choose_greedy if self.allowed_decoding == "greedy" else self._choose
+        for i, (choice, n_answer) in zip(scored, choose([contexts[i][1] for i in scored],
+                                                        [requests[i].allowed for i in scored],
+                                                        [contexts[i][2] for i in scored])):
+            lead, space = contexts[i][0], contexts[i][2]
+            thought_tokens = out[i].completion_tokens if i in think else 0
+            out[i] = Response(lead + space + choice, len(prompts[i]), thought_tokens + n_answer, "choice")
         return out
 
     # -- decoding
@@ -157,17 +180,72 @@ class HFBackend:
             probs = probs / probs.sum()
         return int(torch.multinomial(probs, 1, generator=gen))
 
-    @torch.no_grad()
-    def _choose(self, prompt: list[int], allowed: Sequence[str]) -> Response:
-        """The allowed answer with the highest log-likelihood after the prompt (ties: the first)."""
-        if not allowed:
+    def _answer_tokens(self, answers: Sequence[str], space: str) -> list[list[int]]:
+        if not answers:
             raise BackendError("a request with allowed answers needs at least one")
-        scores = []
-        for lo in range(0, len(allowed), self.batch_size):
-            chunk = allowed[lo: lo + self.batch_size]
-            answers = [self.tokenizer(a, add_special_tokens=False)["input_ids"] or [self.tokenizer.eos_token_id]
-                       for a in chunk]
-            seqs = [prompt + a for a in answers]
+        return [self.tokenizer(space + a, add_special_tokens=False)["input_ids"] or [self.tokenizer.eos_token_id]
+                for a in answers]
+
+    @torch.no_grad()
+    def _choose_greedy(self, prompts: list[list[int]], allowed: list[Sequence[str]],
+                       spaces: list[str]) -> list[tuple[str, int]]:
+        """Greedy decoding restricted to the prefix tree of each request's allowed answers."""
+        results: list[tuple[str, int] | None] = [None] * len(prompts)
+        order = sorted(range(len(prompts)), key=lambda q: len(prompts[q]))
+        for lo in range(0, len(order), self.batch_size):
+            chunk = order[lo: lo + self.batch_size]
+            options = [self._answer_tokens(allowed[q], spaces[q]) for q in chunk]
+            alive = [list(range(len(o))) for o in options]  # answers still consistent with what was decoded
+            depth = 0
+            ids, mask = self._padded([prompts[q] for q in chunk])
+            position = (mask.cumsum(-1) - 1).clamp(min=0)
+            past, step_ids = None, ids
+            while True:
+                pending = [r for r in range(len(chunk)) if len(alive[r]) > 1]
+                if not pending:
+                    break
+                out = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position, cache=past,
+                                 use_cache=True, logits_to_keep=1)
+                past = out.cache
+                logits = out.logits[:, -1, :].float()
+                next_tokens = []
+                for r in range(len(chunk)):
+                    opts, cands = options[r], alive[r]
+                    if len(cands) > 1:
+                        # An answer that ends here competes through the end-of-sequence token.
+                        nxt = {}
+                        for j in cands:
+                            tok = opts[j][depth] if depth < len(opts[j]) else self.tokenizer.eos_token_id
+                            nxt.setdefault(tok, []).append(j)
+                        best = max(nxt, key=lambda t: (float(logits[r, t]), -min(nxt[t])))
+                        alive[r] = nxt[best]
+                        next_tokens.append(best)
+                    else:
+                        next_tokens.append(self.tokenizer.pad_token_id)
+                depth += 1
+                step_ids = torch.tensor(next_tokens, dtype=torch.long, device=self.device)[:, None]
+                mask = torch.cat([mask, torch.ones((len(chunk), 1), dtype=torch.long, device=self.device)], 1)
+                position = position[:, -1:] + 1
+            for r, q in enumerate(chunk):
+                j = min(alive[r])
+                results[q] = (allowed[q][j], len(options[r][j]))
+        return results
+
+    @torch.no_grad()
+    def _choose(self, prompts: list[list[int]], allowed: list[Sequence[str]],
+                spaces: list[str]) -> list[tuple[str, int]]:
+        """For each prompt, the allowed answer with the highest log-likelihood after it (ties: the first),
+        with its token count. Every (prompt, answer) pair is one row; rows of all requests share batches."""
+        rows = []  # (request, answer index, prompt, answer tokens)
+        for q, (prompt, answers) in enumerate(zip(prompts, allowed)):
+            for j, toks in enumerate(self._answer_tokens(answers, spaces[q])):
+                rows.append((q, j, prompt, toks))
+        scores = [[0.0] * len(a) for a in allowed]
+        lengths = [[0] * len(a) for a in allowed]
+        order = sorted(range(len(rows)), key=lambda r: len(rows[r][2]) + len(rows[r][3]))
+        for lo in range(0, len(order), self.batch_size):
+            chunk = [rows[r] for r in order[lo: lo + self.batch_size]]
+            seqs = [p + a for _, _, p, a in chunk]
             width = max(len(s) for s in seqs)
             ids = torch.full((len(seqs), width), self.tokenizer.pad_token_id, dtype=torch.long)
             mask = torch.zeros_like(ids)
@@ -175,10 +253,12 @@ class HFBackend:
                 ids[row, : len(s)] = torch.tensor(s)
                 mask[row, : len(s)] = 1
             logp = torch.log_softmax(self.model(input_ids=ids, attention_mask=mask).logits.float(), -1)
-            for row, a in enumerate(answers):
-                start = len(prompt)
-                positions = torch.arange(start - 1, start - 1 + len(a))
-                scores.append(float(logp[row, positions, torch.tensor(a)].sum()))
-        best = max(range(len(scores)), key=lambda i: (scores[i], -i))
-        return Response(allowed[best], len(prompt), len(self.tokenizer(allowed[best], add_special_tokens=False)["input_ids"]),
-                        "choice")
+            for row, (q, j, p, a) in enumerate(chunk):
+                positions = torch.arange(len(p) - 1, len(p) - 1 + len(a))
+                scores[q][j] = float(logp[row, positions, torch.tensor(a)].sum())
+                lengths[q][j] = len(a)
+        out = []
+        for q, answers in enumerate(allowed):
+            best = max(range(len(answers)), key=lambda j: (scores[q][j], -j))
+            out.append((answers[best], lengths[q][best]))
+        return out

@@ -1,7 +1,7 @@
 """Any OpenAI-compatible server (vLLM, SGLang, llama.cpp, Ollama, `agents serve`) via the `openai` client.
 
 Requests of a batch go out concurrently (bounded), spread over several base URLs, each with a time-out
-and retries with exponential back-off. Allowed answers use vLLM's structured outputs (`choice`), and the
+and retries with exponential back-off. Allowed answers use vLLM's structured outputs (`choice`; a regex when a free thought comes first), and the
 answer is checked against them: a server that ignored the constraint is counted, and the answer is left
 for the parser rather than trusted.
 """
@@ -10,9 +10,29 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+import re
 from typing import Sequence
 
 from agents.llm.base import BackendError, Request, Response
+
+
+def _constraint(r: Request) -> dict | None:
+    """vLLM structured outputs for allowed answers: `choice`, or with `answer_after` a regex whose thought
+    is free and whose answer after the marker is one of the allowed ones. The two plain fields name the
+    same constraint for servers without regexes (`agents serve` reads them)."""
+    if not r.allowed:
+        return None
+    if r.answer_after is None:
+        return {"structured_outputs": {"choice": list(r.allowed)}, "guided_choice": list(r.allowed)}
+    pattern = r"(?s).*" + re.escape(r.answer_after) + " (" + "|".join(re.escape(a) for a in r.allowed) + ")"
+    return {"structured_outputs": {"regex": pattern}, "guided_regex": pattern,
+            "allowed_answers": list(r.allowed), "answer_after": r.answer_after}
+
+
+def _answer_part(r: Request, text: str) -> str:
+    if r.answer_after is None:
+        return text
+    return text.rpartition(r.answer_after)[2].strip()
 
 
 class OpenAIBackend:
@@ -42,7 +62,7 @@ class OpenAIBackend:
             body["seed"] = r.seed
         if r.sampling.stop:
             body["stop"] = list(r.sampling.stop)
-        extra = {"structured_outputs": {"choice": list(r.allowed)}, "guided_choice": list(r.allowed)} if r.allowed else None
+        extra = _constraint(r)
         last = None
         for attempt in range(self.max_retries + 1):
             try:
@@ -55,7 +75,7 @@ class OpenAIBackend:
                         out = await client.completions.create(prompt=prompt, extra_body=extra, **body)
                         text, reason = out.choices[0].text or "", out.choices[0].finish_reason
                 usage = out.usage
-                if r.allowed is not None and text not in r.allowed:
+                if r.allowed is not None and _answer_part(r, text) not in r.allowed:
                     self.constraint_violations += 1
                 return Response(text, getattr(usage, "prompt_tokens", 0) or 0,
                                 getattr(usage, "completion_tokens", 0) or 0, reason or "stop")

@@ -11,3 +11,11 @@ analyst:
   backend: {type: openai, model: Qwen/Qwen3-14B, base_urls: [http://127.0.0.1:8000/v1], cache: runs/cache/analyst.sqlite}
 sft: {model: /models/Qwen3-14B, lora: true, rank: 16, alpha: 32, epochs: 2, batch_size: 4, max_length: 4096}
 eval: {config: configs/eval/coela_vllm.yaml, overrides: [agents.0.planner=llawco, agents.1.planner=llawco, backends.vllm.model=llawco]}
+# The paper's ablations (llawco ablate --config configs/llawco/paper_setting_vllm.yaml, or they follow `llawco run`):
+# every variant is evaluated on the same test episodes; w/o SFT variants run the served base model.
+manual_laws: configs/llawco/manual_laws.yaml
+ablate:
+  variants: [full, no_sft, no_sft_rag, no_laws, manual_laws, plus_manual_laws, no_filter, manual_laws_inf, mixed_laws]
+  k: [3, 5, 10]
+  seeds: [1, 2, 3]
+  study_queries: 100

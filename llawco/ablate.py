@@ -1,0 +1,296 @@
+"""The paper's ablations on one pipeline config, all evaluated on the same test episodes.
+
+    llawco ablate --config configs/llawco/cpu_demo.yaml
+
+The config's `ablate` section names the variants, the K values and the law-induction seeds:
+
+    ablate: {variants: [full, no_sft, ...], k: [3, 5, 10], seeds: [1, 2]}
+
+Full is the chain of the config itself (its artifacts are reused). Every other variant is the same config
+with a few keys changed (`VARIANTS`), run in its own folder under `<run_dir>/ablations/`, from the same
+traces and backbone; adapters are cached by their training data, so variants whose data agree train once.
+Writes `ablations.json`, `ablations.md` (one table: Comp. and Succ. with 95% CIs, and the paired
+differences to Full over the shared episodes; law stability across seeds; law frequency; the intervention
+study) and two plots (`ablations.png`: variants as bars; `k_sweep.png`: K as a line).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import time
+
+import numpy as np
+
+from jaxworld.report import mean_ci
+from llawco import pipeline
+
+# name -> (label as in the paper, config keys changed from Full)
+VARIANTS: dict[str, tuple[str, dict]] = {
+    "full": ("LLawCo (Full)", {}),
+    "no_sft": ("w/o SFT", {"sft": None}),
+    "no_sft_rag": ("w/o SFT + RAG", {"sft": None, "rag": True}),
+    "no_laws": ("w/o Laws", {"with_laws": False}),
+    "manual_laws": ("w/ Manual Laws", {"laws_mode": "manual"}),
+    "plus_manual_laws": ("+ Manual Laws", {"laws_mode": "induced+manual"}),
+    "no_filter": ("w/o Filter", {"filter": False}),
+    "manual_laws_inf": ("Manual Laws Inf.", {"inference_laws": "manual"}),
+    "mixed_laws": ("Mixed Laws", {"law_source": "mixed"}),
+}
+DEFAULTS = {"variants": list(VARIANTS), "k": [3, 5, 10], "seeds": [], "output": None, "study_queries": 20}
+METRICS = (("transport_rate", "Comp."), ("success", "Succ."))
+
+
+def ablate_config(cfg: dict) -> dict:
+    spec = {**copy.deepcopy(DEFAULTS), **(cfg.get("ablate") or {})}
+    unknown = sorted(set(spec) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"ablate: unknown key(s) {unknown}; allowed: {', '.join(DEFAULTS)}")
+    bad = [v for v in spec["variants"] if v not in VARIANTS]
+    if bad:
+        raise ValueError(f"ablate.variants: unknown {bad}; allowed: {', '.join(VARIANTS)}")
+    if any(not isinstance(k, int) or k < 1 for k in spec["k"]):
+        raise ValueError(f"ablate.k must list positive integers, got {spec['k']!r}")
+    if any(not isinstance(s, int) for s in spec["seeds"]):
+        raise ValueError(f"ablate.seeds must list integers, got {spec['seeds']!r}")
+    if not cfg.get("eval"):
+        raise ValueError("ablations need an eval section: the test episodes every variant is measured on")
+    if any(VARIANTS[v][1].get("laws_mode", "induced") != "induced" or VARIANTS[v][1].get("inference_laws")
+           for v in spec["variants"]) and not cfg.get("manual_laws"):
+        raise ValueError("the manual-law variants need manual_laws: a law file written by hand")
+    spec["output"] = spec["output"] or os.path.join(cfg["run_dir"], "ablations")
+    return spec
+
+
+def variant_configs(cfg: dict) -> dict[str, tuple[str, dict]]:
+    """{key: (label, pipeline config)} for every variant, K value and seed of the ablate section."""
+    spec = ablate_config(cfg)
+    base = copy.deepcopy(cfg)
+    base["ablate"] = None
+    p = pipeline.paths(cfg)
+    shared = {"traces": cfg["traces"] or p["traces"], "collect": None,
+              "sft_cache": cfg.get("sft_cache") or os.path.join(spec["output"], "sft-cache")}
+    if cfg.get("backbone"):
+        shared["backbone"] = {**cfg["backbone"], "dir": p["backbone"], "eval": None}
+    base.update(shared)
+
+    def derive(name: str, changes: dict) -> dict:
+        v = copy.deepcopy(base)
+        v.update(copy.deepcopy(changes))
+        v["run_dir"] = os.path.join(spec["output"], name)
+        return v
+
+    out: dict[str, tuple[str, dict]] = {}
+    for name in spec["variants"]:
+        label, changes = VARIANTS[name]
+        if name == "full":
+            out[name] = (label, {**base, "run_dir": cfg["run_dir"]})
+        elif name == "manual_laws_inf":  # Full's laws and adapter; only the inference laws change
+            out[name] = (label, {**base, "run_dir": cfg["run_dir"], **changes,
+                                 "eval_dir": os.path.join(spec["output"], name, "eval")})
+        else:
+            out[name] = (label, derive(name, changes))
+    for k in spec["k"]:
+        key = f"k{k}"
+        if k == cfg["k"]:
+            out[key] = (f"K = {k}", {**base, "run_dir": cfg["run_dir"]})
+        else:
+            out[key] = (f"K = {k}", derive(key, {"k": k}))
+    for s in spec["seeds"]:
+        out[f"seed{s}"] = (f"Full, law seed {s}", derive(f"seed{s}", {"law_seed": s}))
+    return out
+
+
+def _episodes(eval_dir: str) -> dict[str, dict]:
+    with open(os.path.join(eval_dir, "results.json")) as f:
+        return {e["episode_id"]: e for e in json.load(f)["episodes"]}
+
+
+def summarize(rows: dict[str, dict[str, dict]], reference: str = "full") -> dict[str, dict]:
+    """{key: {metric: {mean, ci95, n, diff, diff_ci95}}}: means with 95% CIs, and paired differences to the
+    reference over the episodes both ran (None for the reference itself or when it is absent)."""
+    ref = rows.get(reference)
+    out = {}
+    for key, eps in rows.items():
+        stats = {}
+        for metric, _ in METRICS:
+            values = [float(e[metric]) for e in eps.values()]
+            mean, ci = mean_ci(values)
+            entry = {"mean": mean, "ci95": ci, "n": len(values), "diff": None, "diff_ci95": None}
+            if ref is not None and key != reference:
+                shared = sorted(eps.keys() & ref.keys())
+                if shared:
+                    d, dci = mean_ci([float(eps[e][metric]) - float(ref[e][metric]) for e in shared])
+                    entry.update(diff=d, diff_ci95=dci, paired=len(shared))
+            stats[metric] = entry
+        out[key] = stats
+    return out
+
+
+def markdown(summary: dict[str, dict], labels: dict[str, str]) -> str:
+    head = "| Variant | n | " + " | ".join(f"{t}" for _, t in METRICS) + " | " + \
+           " | ".join(f"Δ{t} vs Full" for _, t in METRICS) + " |"
+    lines = [head, "|" + "---|" * (2 + 2 * len(METRICS))]
+    for key, stats in summary.items():
+        cells = [labels.get(key, key), str(stats[METRICS[0][0]]["n"])]
+        cells += [f"{stats[m]['mean']:.3f} ± {stats[m]['ci95']:.3f}" for m, _ in METRICS]
+        cells += ["—" if stats[m]["diff"] is None else f"{stats[m]['diff']:+.3f} ± {stats[m]['diff_ci95']:.3f}"
+                  for m, _ in METRICS]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot(summary: dict[str, dict], labels: dict[str, str], k_keys: list[tuple[int, str]], out_dir: str) -> list[str]:
+    """Variants as bars (Comp. and Succ. with 95% CIs) and the K sweep as a line; returns the PNG paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    keys = [k for k in summary if not k.startswith("k")]
+    if keys:
+        fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(keys) + 2), 4))
+        x = np.arange(len(keys))
+        for i, (metric, title) in enumerate(METRICS):
+            ax.bar(x + (i - 0.5) * 0.38, [summary[k][metric]["mean"] for k in keys], 0.38,
+                   yerr=[summary[k][metric]["ci95"] for k in keys], capsize=3, label=title)
+        ax.set_xticks(x, [labels[k] for k in keys], rotation=30, ha="right")
+        ax.set_ylabel("mean over test episodes (95% CI)")
+        paths.append(_finish(plt, fig, ax, "LLawCo ablations", os.path.join(out_dir, "ablations.png")))
+    if k_keys:
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        ks = [k for k, _ in k_keys]
+        for metric, title in METRICS:
+            means = np.array([summary[key][metric]["mean"] for _, key in k_keys])
+            cis = np.array([summary[key][metric]["ci95"] for _, key in k_keys])
+            ax.plot(ks, means, marker="o", label=title)
+            ax.fill_between(ks, means - cis, means + cis, alpha=0.2)
+        ax.set_xticks(ks)
+        ax.set_xlabel("K (number of laws)")
+        paths.append(_finish(plt, fig, ax, "Number of laws", os.path.join(out_dir, "k_sweep.png")))
+    return paths
+
+
+def _finish(plt, fig, ax, title: str, path: str) -> str:
+    ax.set_ylim(0, 1)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def studies(cfg: dict, configs: dict[str, tuple[str, dict]], queries: int, backends=None) -> dict:
+    """Law stability across seeds, the law frequency in Full's data, and the intervention study."""
+    from llawco import studies as S
+
+    out: dict[str, object] = {}
+    full = configs.get("full", (None, cfg))[1]
+    fp = pipeline.paths(full)
+    seeded = [key for key in configs if key == "full" or key.startswith("seed")]
+    if len(seeded) > 1:
+        laws = [pipeline.paths(configs[k][1])["laws"] for k in seeded]
+        out["law_sets"] = S.law_sets_side_by_side(laws)
+        agreement = S.first_step_agreement([pipeline.paths(configs[k][1])["eval"] for k in seeded])
+        out["first_step_agreement"] = {f"{seeded[i]} vs {seeded[j]}": v for (i, j), v in agreement.items()}
+    if os.path.exists(fp["sft_data"]) and full.get("with_laws", True):
+        out["law_frequency"] = S.law_frequency(fp["sft_data"])
+    if queries > 0 and cfg.get("manual_laws") and full.get("with_laws", True):
+        out["intervention"] = _intervention(full, queries, backends)
+    return out
+
+
+def _intervention(cfg: dict, queries: int, backends=None) -> dict:
+    """Replace Full's most cited law by the first manual law and count the actions chosen in the first
+    state of the first test episode, over `queries` sampled queries under each law set."""
+    import jax
+
+    from agents.config import build_backends
+    from agents.llm.base import Sampling
+    from jaxworld import episodes
+    from jaxworld import types as T
+    from jaxworld.gym_env import compiled
+    from jaxworld.text.host import HostBatch
+    from jaxworld.text.menu import build_menu
+    from jaxworld.text.render import render
+    from llawco import studies as S
+    from llawco.inference import LLawCoPlanner
+    from llawco.laws import load_laws
+
+    p = pipeline.paths(cfg)
+    tuned = pipeline.sft_dir(cfg) if cfg["sft"] else None
+    eval_cfg = pipeline.eval_config(cfg, os.path.join(p["backbone"], "model") if cfg.get("backbone") else None, tuned)
+    seat = next(s for s in eval_cfg["agents"] if s["planner"] == "llawco")
+    backend = (backends or build_backends({seat["backend"]: eval_cfg["backends"][seat["backend"]]}))[seat["backend"]]
+    eid = episodes.split_ids(eval_cfg["split"], 1, eval_cfg.get("start", 0))[0]
+    spec = jax.tree.map(lambda x: x[0], episodes.specs([eid]))
+    params = T.Params()
+    ep = HostBatch(compiled(params)["reset"](spec), params, batched=False).episode(0)
+    menu = build_menu(ep, 0, allow_message=False)
+    observation = render(ep, 0, params, menu, eval_cfg["style"])
+    laws = load_laws(p["laws"])
+    frequency = S.law_frequency(p["sft_data"]) if os.path.exists(p["sft_data"]) else {}
+    target = next((n for n in frequency if any(l.name == n for l in laws)), laws[0].name)
+    replaced = S.replace_law(laws, target, load_laws(cfg["manual_laws"])[0])
+    options = {k: v for k, v in seat.get("options", {}).items() if k in ("answers", "constrained")}
+    sampling = Sampling(temperature=0.7, max_tokens=eval_cfg["sampling"].get("max_tokens", 64))
+    result = {"episode_id": eid, "replaced": target, "by": replaced[[l.name for l in laws].index(target)].name}
+    for name, law_set in (("original", laws), ("replaced", replaced)):
+        planner = LLawCoPlanner(law_set=law_set, sampling=sampling, **options)
+        r = S.intervention(backend, law_set, observation, menu, queries, sampling, planner=planner)
+        result[name] = {"actions": r.actions, "cited": r.cited}
+    return result
+
+
+def run(cfg: dict, backends=None, progress: bool = True) -> dict:
+    """Run every variant (cached stages; the harness resumes), then write the table, plots and studies."""
+    spec = ablate_config(cfg)
+    os.makedirs(spec["output"], exist_ok=True)
+    configs = variant_configs(cfg)
+    rows, labels, timing = {}, {}, {}
+    for key, (label, vcfg) in configs.items():
+        if progress:
+            print(f"== {label} ({key})")
+        t0 = time.perf_counter()
+        pipeline.run(vcfg, ("analyze", "laws", "select", "reflect", "sft", "eval"), backends=backends)
+        timing[key] = round(time.perf_counter() - t0, 1)
+        rows[key] = _episodes(pipeline.paths(vcfg)["eval"])
+        labels[key] = label
+    summary = summarize(rows)
+    k_keys = sorted((int(key[1:]), key) for key in configs if key.startswith("k") and key[1:].isdigit())
+    table = markdown(summary, labels)
+    pngs = plot(summary, labels, k_keys, spec["output"])
+    extra = studies(cfg, configs, spec["study_queries"], backends)
+    results = {"name": cfg["name"], "variants": {k: {"label": labels[k], "run_dir": configs[k][1]["run_dir"],
+                                                     "eval": pipeline.paths(configs[k][1])["eval"],
+                                                     "seconds": timing[k], **summary[k]} for k in configs},
+               "plots": pngs, "studies": extra}
+    with open(os.path.join(spec["output"], "ablations.json"), "w") as f:
+        json.dump(results, f, indent=1, default=str)
+    with open(os.path.join(spec["output"], "ablations.md"), "w") as f:
+        f.write(report_markdown(cfg["name"], table, extra))
+    results["table"] = table
+    return results
+
+
+def report_markdown(name: str, table: str, extra: dict) -> str:
+    parts = [f"# Ablations: {name}\n", table, ""]
+    if "law_sets" in extra:
+        parts += ["## Law stability across induction seeds\n", extra["law_sets"], "",
+                  "First-step action agreement on the test episodes:", ""]
+        parts += [f"- {pair}: {v:.2f}" for pair, v in extra["first_step_agreement"].items()] + [""]
+    if "law_frequency" in extra:
+        total = max(1, sum(extra["law_frequency"].values()))
+        parts += ["## Law frequency in Full's reflected data\n", "| Law | Share |", "|---|---|"]
+        parts += [f"| {n} | {100 * c / total:.1f}% |" for n, c in extra["law_frequency"].items()] + [""]
+    if "intervention" in extra:
+        iv = extra["intervention"]
+        parts += [f"## Intervention: {iv['replaced']!r} replaced by {iv['by']!r} "
+                  f"(first state of {iv['episode_id']})\n", "| Action | original | replaced |", "|---|---|---|"]
+        actions = sorted(set(iv["original"]["actions"]) | set(iv["replaced"]["actions"]))
+        parts += [f"| {a} | {iv['original']['actions'].get(a, 0)} | {iv['replaced']['actions'].get(a, 0)} |"
+                  for a in actions] + [""]
+    return "\n".join(parts)
