@@ -43,6 +43,7 @@ DEFAULTS = {
     "with_laws": True,  # False: w/o Laws (ReAct prompt, no law-citing thought, in training and inference)
     "rag": False,  # the eval prompt shows the most similar training example (w/o SFT + RAG)
     "eval_dir": None,  # where the evaluation writes (default run_dir/eval)
+    "register_adapters": False,  # load each tuned adapter into the eval config's vLLM servers before eval
     "sft_cache": None,  # a folder of trained adapters keyed by their data and settings, shared by variants
     "ablate": None,  # see llawco.ablate: variants, k values, seeds; `llawco run` runs them after the chain
 }
@@ -213,7 +214,7 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
                                    "with_laws": cfg["with_laws"]}, build)
         report["reflect"] = counts if ran else "skipped"
     tuned = None
-    if cfg["sft"]:
+    if cfg["sft"] and ("sft" in wanted or "eval" in wanted):
         tuned = sft_dir(cfg)
         if "sft" in wanted:
             from llawco.sft import SFTConfig, train
@@ -251,6 +252,9 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
             seat["planner"] = "react"
             options.pop("laws", None)
         backend = eval_cfg["backends"].get(seat.get("backend"), {})
+        if backend.get("type") == "openai" and tuned:
+            # A served model: the tuned adapter is asked for by its LoRA name (see register_adapter).
+            backend["model"] = adapter_name(tuned)
         if backend.get("type") != "hf":
             continue
         if model:
@@ -263,7 +267,40 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
     return eval_cfg
 
 
+def adapter_name(tuned: str) -> str:
+    """The LoRA name a served adapter goes by: `llawco-` and its folder name (the SFT cache key)."""
+    return "llawco-" + os.path.basename(os.path.normpath(tuned))
+
+
+def register_adapter(base_urls, tuned: str, timeout: float = 60.0) -> str:
+    """Load the tuned LoRA adapter into running vLLM servers (`/v1/load_lora_adapter`; start vLLM with
+    `--enable-lora` and VLLM_ALLOW_RUNTIME_LORA_UPDATING=True; the servers must see the same path).
+    Returns the LoRA name; an adapter a server already has is fine."""
+    import json as _json
+    import urllib.error
+    import urllib.request
+
+    name = adapter_name(tuned)
+    body = _json.dumps({"lora_name": name, "lora_path": os.path.abspath(os.path.join(tuned, "adapter"))}).encode()
+    for url in [base_urls] if isinstance(base_urls, str) else base_urls:
+        req = urllib.request.Request(url.rstrip("/") + "/load_lora_adapter", body, {"Content-Type": "application/json"})
+        try:
+            urllib.request.urlopen(req, timeout=timeout).read()
+        except urllib.error.HTTPError as e:
+            detail = e.read().decode(errors="replace")
+            if "already" not in detail.lower():
+                raise ValueError(f"{url}: could not load adapter {name}: {e.code} {detail[:300]}") from e
+        except urllib.error.URLError as e:
+            raise ValueError(f"{url}: could not load adapter {name}: {e.reason}") from e
+    return name
+
+
 def evaluate(cfg: dict, model: str | None, tuned: str | None, backends=None) -> dict:
     from agents.harness import Harness
 
-    return Harness(eval_config(cfg, model, tuned), backends).run(progress=True)
+    eval_cfg = eval_config(cfg, model, tuned)
+    if tuned and cfg.get("register_adapters"):
+        for spec in eval_cfg["backends"].values():
+            if spec.get("type") == "openai":
+                register_adapter(spec.get("base_urls", "http://127.0.0.1:8000/v1"), tuned)
+    return Harness(eval_cfg, backends).run(progress=True)

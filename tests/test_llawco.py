@@ -343,3 +343,43 @@ def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
     assert results["summary"]["Total"]["parse_failures"]["mean"] == 0.0  # decoding stays on the menu
     with pytest.raises(ValueError, match="backbone: unknown key"):
         backbone.backbone_config({"epochs": 3})
+
+
+def test_tuned_adapters_are_registered_with_served_models(tmp_path):
+    """With `register_adapters`, the eval asks vLLM for the adapter by its LoRA name after loading it
+    through `/v1/load_lora_adapter` (a loopback stand-in records the call)."""
+    import http.server
+    import threading
+
+    from llawco.pipeline import adapter_name, eval_config, register_adapter
+
+    calls = []
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def log_message(self, *a):
+            pass
+
+        def do_POST(self):
+            calls.append((self.path, json.loads(self.rfile.read(int(self.headers["Content-Length"])))))
+            self.send_response(200 if len(calls) == 1 else 400)
+            self.end_headers()
+            self.wfile.write(b"" if len(calls) == 1 else b"The lora adapter is already loaded")
+
+    srv = http.server.HTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    url = f"http://127.0.0.1:{srv.server_address[1]}/v1"
+    try:
+        tuned = str(tmp_path / "sft-cache" / "abc123")
+        assert register_adapter(url, tuned) == adapter_name(tuned) == "llawco-abc123"
+        assert register_adapter([url], tuned) == "llawco-abc123"  # already loaded: fine
+    finally:
+        srv.shutdown()
+    assert calls[0][0] == "/v1/load_lora_adapter" and calls[0][1]["lora_path"].endswith("abc123/adapter")
+    (tmp_path / "eval.yaml").write_text(yaml.safe_dump({
+        "agents": [{"planner": "llawco", "backend": "v"}, {"planner": "heuristic"}],
+        "backends": {"v": {"type": "openai", "model": "Base/Model"}}}))
+    cfg = {"run_dir": str(tmp_path), "eval": {"config": str(tmp_path / "eval.yaml")}, "answers": "letters",
+           "with_laws": True, "rag": False, "inference_laws": None, "eval_dir": None, "backbone": None,
+           "sft": {"lora": True}}
+    assert eval_config(cfg, None, tuned)["backends"]["v"]["model"] == "llawco-abc123"
+    assert eval_config({**cfg, "sft": None}, None, None)["backends"]["v"]["model"] == "Base/Model"

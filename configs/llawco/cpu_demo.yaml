@@ -14,7 +14,7 @@ k: 5
 answers: texts
 analyst: {kind: rules, thoughts: short}
 reflect_agents: [0]
-manual_laws: configs/llawco/manual_laws.yaml
+manual_laws: configs/laws/manual.yaml
 sft: {lora: true, rank: 8, alpha: 16, epochs: 1, batch_size: 8, learning_rate: 0.001, max_length: 1024, max_steps: 80}
 eval: {config: configs/eval/llawco_cpu.yaml}
 sft_cache: runs/llawco/cpu_demo/sft-cache
