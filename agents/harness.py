@@ -12,6 +12,7 @@ depends only on (seed, episode, agent, decision) and the world is batch invarian
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import glob
@@ -63,9 +64,10 @@ class Seat:
 
 
 class Harness:
-    def __init__(self, config: dict, backends: dict[str, Any] | None = None):
+    def __init__(self, config: dict, backends: dict[str, Any] | None = None, lanes: int | None = None):
         """`config`: see configs/eval/*.yaml. `backends`: ready backend objects by name (else built from
-        config['backends'])."""
+        config['backends']). `lanes`: how many lanes the batch steps in (default 1; more overlap a lane's
+        step with the others' decisions, which pays only with a free core; results do not depend on it)."""
         from agents.config import build_backends, validate_eval_config
 
         self.config = validate_eval_config(config)
@@ -93,7 +95,9 @@ class Harness:
         A = self.params.num_agents
         names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
                       else "heuristic" for i in range(A))
-        self._reset, self._step, self._jax_actions = _compiled(self.params, names, cfg["round_frames"])
+        self.lanes = lanes
+        (self._reset, self._step, self._jax_actions, self._outcomes,
+         self._batch_metrics) = _compiled(self.params, names, cfg["round_frames"])
 
     def _seat_sampling(self, seat: Seat) -> Sampling:
         over = seat.options.pop("sampling", None) if seat.options else None
@@ -142,70 +146,126 @@ class Harness:
         return self.write_results(ids, records)
 
     def _run_episodes(self, todo: list[str], shard, progress: bool) -> None:
+        for _ in self._rounds(todo, shard, progress):
+            pass
+
+    def _rounds(self, todo: list[str], shard, progress: bool = False):
+        """The decision loop, as a generator: yields the decisions of each lane round (so that a
+        benchmark can run a few rounds of the real loop).
+
+        The batch is split in `self.lanes` lanes of episodes that step separately. JAX dispatches a step
+        asynchronously, so one lane's step runs while the host renders and parses the other's decisions.
+        Every episode sees the same decisions and steps as in one batch (the world is batch invariant);
+        only the order in which finished episodes are written changes.
+        """
         from tqdm import tqdm
 
         B = self.config["batch_size"]
-        queue = list(todo)
-        slots = [queue.pop(0) for _ in range(min(B, len(todo)))]
-        live = np.arange(B) < len(slots)
-        slots += [slots[-1]] * (B - len(slots))  # padding rows stay idle
-        state = self._reset(episodes.specs(slots))
-        traces = [self._new_trace(e) for e in slots]
+        n = max(1, min(self.lanes or 1, B))
+        size = -(-B // n)  # equal lanes: one compiled step (the last lane may have idle rows)
+        queue = collections.deque(todo)
+        self._lanes = lanes = []  # (kept for benchmarks and tests)
+        for _ in range(n):
+            slots = [queue.popleft() for _ in range(min(size, len(queue)))]
+            if not slots:
+                break
+            live = np.arange(size) < len(slots)
+            slots += [slots[-1]] * (size - len(slots))  # padding rows stay idle
+            lanes.append(_Lane(self._reset(episodes.specs(slots)), slots, [self._new_trace(e) for e in slots], live))
         bar = tqdm(total=len(todo), desc="episodes", disable=not progress, unit="ep", mininterval=2.0)
-        t0, decisions, tokens = time.perf_counter(), 0, 0
-        while live.any():
-            host = HostBatch(state, self.params)
-            deciding = host.needs_decision() & live[:, None]
-            jax_act = jax.device_get(self._jax_actions(state)) if self.jax_seats else None
-            commands: dict[tuple[int, int], Command] = {}
-            if jax_act is not None:
-                with no_gc_pauses():
-                    self._record_jax(host, deciding, jax_act, traces)
-            try:
-                with no_gc_pauses():  # the round builds many small records (see jaxworld.text.round)
-                    n_tok = self._decide(host, deciding, traces, commands)
-            except BackendError as err:
-                # The whole round failed after the backend's retries: these episodes end as backend errors.
-                for e in np.flatnonzero(deciding.any(1)):
-                    traces[e]["error"] = str(err)[:500]
-                    self._finish(e, state, traces, shard, "backend_error")
-                    live[e] = False
-                n_tok = 0
-            tokens += n_tok
-            decisions += int(deciding.sum())
-            action = self._batch_action(commands, jax_act, deciding)
-            state = self._step(state, action)
-            done = np.asarray(state.done)
-            invalid = np.asarray(state.invalid_actions).sum(1)
-            delivered = (np.asarray(state.obj_delivered) & ~np.asarray(state.obj_is_container)).sum(1)
-            for e in np.flatnonzero(live & (done | (invalid > self.config["max_invalid"]))):
-                status = ("aborted" if invalid[e] > self.config["max_invalid"] and not done[e] else
-                          "completed" if delivered[e] >= T.NUM_TARGETS else "frame_limit")
-                self._finish(e, state, traces, shard, status)
+        stats = {"t0": time.perf_counter(), "decisions": 0, "tokens": 0}
+        try:
+            while any(lane.live.any() for lane in lanes):
+                for lane in lanes:
+                    if lane.live.any():
+                        # The whole lane round runs with the cyclic collector paused (it builds ~10^5
+                        # small objects); its temporaries are gone before the collector runs again.
+                        with no_gc_pauses():
+                            decided = self._lane_round(lane, queue, shard, bar, stats)
+                        yield decided
+                elapsed = time.perf_counter() - stats["t0"]
+                bar.set_postfix(decisions_s=f"{stats['decisions'] / elapsed:.0f}",
+                                tokens_s=f"{stats['tokens'] / elapsed:.0f}")
+        finally:
+            bar.close()
+            self._lanes = []  # the traces must not outlive the loop (the collector would walk them)
+
+    def _lane_round(self, lane: "_Lane", queue, shard, bar, stats: dict) -> int:
+        """Close the lane's last step (write finished episodes, refill their slots), then decide and
+        dispatch the next step without waiting for it. Returns how many agents decided."""
+        live, traces = lane.live, lane.traces
+        if lane.stepped:
+            self._close_step(lane, shard, bar)
+        # Refill free slots with the next episodes.
+        free = [int(e) for e in np.flatnonzero(~live)]
+        if queue and free:
+            take = free[: len(queue)]
+            new_ids = [queue.popleft() for _ in take]
+            # Reset a full lane (padded with repeats) so that the compiled reset is reused.
+            fresh = self._reset(episodes.specs(new_ids + [new_ids[-1]] * (lane.size - len(new_ids))))
+            rows = jnp.asarray(take)
+            lane.state = jax.tree.map(lambda s, f: s.at[rows].set(f[: len(take)]), lane.state, fresh)
+            for e, eid in zip(take, new_ids):
+                lane.slots[e], traces[e], live[e] = eid, self._new_trace(eid), True
+        if not live.any():
+            return 0
+        state = lane.state
+        host = HostBatch(state, self.params)
+        deciding = host.needs_decision() & live[:, None]
+        jax_act = jax.device_get(self._jax_actions(state)) if self.jax_seats else None
+        commands: dict[tuple[int, int], Command] = {}
+        truth = _Truth(host)
+        if jax_act is not None:
+            self._record_jax(host, deciding, jax_act, traces, truth)
+        try:
+            n_tok = self._decide(host, deciding, traces, commands, truth)
+        except BackendError as err:
+            # The whole round failed after the backend's retries: these episodes end as backend errors.
+            rows = np.flatnonzero(deciding.any(1))
+            m = self._metrics(state, rows)
+            for e in rows:
+                traces[e]["error"] = str(err)[:500]
+                self._finish(e, m[e], traces, shard, "backend_error")
                 live[e] = False
-                bar.update(1)
-            # Refill free slots with the next episodes.
-            free = [int(e) for e in np.flatnonzero(~live)]
-            if queue and free:
-                take = free[: len(queue)]
-                new_ids = [queue.pop(0) for _ in take]
-                # Reset a full batch (padded with repeats) so that the compiled reset is reused.
-                fresh = self._reset(episodes.specs(new_ids + [new_ids[-1]] * (B - len(new_ids))))
-                rows = jnp.asarray(take)
-                state = jax.tree.map(lambda s, f: s.at[rows].set(f[: len(take)]), state, fresh)
-                for e, eid in zip(take, new_ids):
-                    slots[e], traces[e], live[e] = eid, self._new_trace(eid), True
-            elapsed = time.perf_counter() - t0
-            bar.set_postfix(decisions_s=f"{decisions / elapsed:.0f}", tokens_s=f"{tokens / elapsed:.0f}")
-        bar.close()
+            n_tok = 0
+        decided = int(deciding.sum())
+        stats["tokens"] += n_tok
+        stats["decisions"] += decided
+        action = self._batch_action(commands, jax_act, deciding)
+        lane.state, lane.stepped = self._step(state, action), True
+        return decided
+
+    def _close_step(self, lane: "_Lane", shard, bar) -> None:
+        """Write the episodes that the lane's last step finished (waits for that step)."""
+        live, state = lane.live, lane.state
+        done, invalid, delivered = jax.device_get(self._outcomes(state))
+        lane.stepped = False
+        rows = np.flatnonzero(live & (done | (invalid > self.config["max_invalid"])))
+        if not len(rows):
+            return
+        m = self._metrics(state, rows)
+        for e in rows:
+            status = ("aborted" if invalid[e] > self.config["max_invalid"] and not done[e] else
+                      "completed" if delivered[e] >= T.NUM_TARGETS else "frame_limit")
+            self._finish(e, m[e], lane.traces, shard, status)
+            live[e] = False
+            bar.update(1)
+
+    def _metrics(self, state, rows) -> dict[int, dict]:
+        """dynamics.metrics of the given rows of a batched state, as Python scalars (one transfer)."""
+        got = jax.device_get(self._batch_metrics(state))
+        return {int(e): {k: v[e].item() for k, v in got.items()} for e in rows}
 
     def _new_trace(self, eid: str) -> dict:
-        return {"episode_id": eid, "decisions": [], "count": [0] * self.params.num_agents, "llm_calls": 0,
+        A = self.params.num_agents
+        # "last": each agent's latest decision record (its outcome is filled in when the next one comes).
+        return {"episode_id": eid, "decisions": [], "count": [0] * A, "last": [None] * A, "llm_calls": 0,
                 "tokens": 0, "parse_failures": 0}
 
     def _decide(self, host: HostBatch, deciding: np.ndarray, traces: list[dict],
-                commands: dict[tuple[int, int], Command]) -> int:
+                commands: dict[tuple[int, int], Command], truth: "_Truth | None" = None) -> int:
         """Fill `commands` for the deciding LLM seats of every episode; returns tokens used."""
+        truth = truth or _Truth(host)
         pairs = [(int(e), int(a)) for e, a in zip(*deciding.nonzero()) if self.seat_of(int(a)) in self.planners]
         if not pairs:
             return 0
@@ -223,7 +283,7 @@ class Harness:
                 d = Decision(tr["episode_id"], a, index, render(ep, a, self.params, menu, self.style),
                              _seed(self.config["seed"], tr["episode_id"], a, index))
                 ctx[e, a] = {"ep": ep, "planner": planner, "decision": d, "menu": menu, "staged": staged}
-                self._close_previous(tr, host, e, a)
+                self._close_previous(tr, truth, e, a)
         # Stage 1: messages (CoELA, RoCo's opening dialogue).
         stage1 = [(k, c["planner"].message_request(c["decision"])) for k, c in ctx.items()]
         stage1 = [(k, r) for k, r in stage1 if r is not None]
@@ -253,7 +313,7 @@ class Harness:
                 if "command" in c:
                     continue
                 thought, action_text = split_thought(c["answer"])
-                result = P.parse(c["menu"], action_text)
+                result = parse_answer(c["menu"], action_text)
                 c["thought"], c["status"] = thought, result.status.value
                 if result.ok:
                     c["command"] = result.command
@@ -268,6 +328,8 @@ class Harness:
                 break
             tokens += self._ask(retry, ctx, "action")
             stage2 = retry
+        frames = truth.frame
+        trace_prompts = self.config["trace_prompts"]
         for (e, a), c in ctx.items():
             tr = traces[e]
             cmd = c["command"]
@@ -276,49 +338,52 @@ class Harness:
             tr["tokens"] += c.get("tokens", 0)
             tr["llm_calls"] += 1 + (c.get("message_raw") is not None) + c.get("reasks", 0)
             rec = {
-                "agent": a, "frame": int(host.arrays["frame"][e]), "index": c["decision"].index,
+                "agent": a, "frame": frames[e], "index": c["decision"].index,
                 "planner": self.seats[self.seat_of(a)].planner,
-                "prompt": c["decision"].observation if self.config["trace_prompts"] else None,
+                "prompt": c["decision"].observation if trace_prompts else None,
                 "message_raw": c.get("message_raw"), "raw": c.get("answer"), "thought": c.get("thought", ""),
-                "command": {"skill": T.Skill(cmd.skill).name.lower(), "arg0": cmd.arg0, "arg1": cmd.arg1,
+                "command": {"skill": _SKILL_NAMES[cmd.skill], "arg0": cmd.arg0, "arg1": cmd.arg1,
                             "text": cmd.text},
                 "parse_status": c.get("status"), "reasks": c.get("reasks", 0), "fallback": c.get("fallback", False),
                 # Ground truth at the decision, for analysts that may read what the simulator knows.
-                "truth": truth_at(host, e, a),
+                "truth": truth(e, a),
             }
             tr["decisions"].append(rec)
+            tr["last"][a] = rec
             tr["count"][a] += 1
         return tokens
 
-    def _record_jax(self, host: HostBatch, deciding: np.ndarray, jax_act, traces: list[dict]) -> None:
+    def _record_jax(self, host: HostBatch, deciding: np.ndarray, jax_act, traces: list[dict],
+                    truth: "_Truth | None" = None) -> None:
         """Trace the decisions of JAX seats too, so that both agents' action histories are complete."""
+        truth = truth or _Truth(host)
         for e, a in zip(*deciding.nonzero()):
             e, a = int(e), int(a)
             if self.seat_of(a) not in self.jax_seats:
                 continue
             tr = traces[e]
-            self._close_previous(tr, host, e, a)
+            self._close_previous(tr, truth, e, a)
             skill = int(jax_act.skill[e, a])
             prompt = None
             if self.config["trace_jax_prompts"]:  # observations for behaviour cloning and the law pipeline
                 ep = host.episode(e)
                 prompt = render(ep, a, self.params, build_menu(ep, a, allow_message=False), self.style)
-            tr["decisions"].append({
-                "agent": a, "frame": int(host.arrays["frame"][e]), "index": tr["count"][a],
+            tr["decisions"].append(rec := {
+                "agent": a, "frame": truth.frame[e], "index": tr["count"][a],
                 "planner": self.seats[self.seat_of(a)].planner, "prompt": prompt,
                 "command": {"skill": T.Skill(skill).name.lower() if 0 <= skill < T.NUM_SKILLS else "invalid",
                             "arg0": int(jax_act.arg0[e, a]), "arg1": int(jax_act.arg1[e, a]), "text": ""},
-                "truth": truth_at(host, e, a),
+                "truth": truth(e, a),
             })
+            tr["last"][a] = rec
             tr["count"][a] += 1
 
     @staticmethod
-    def _close_previous(tr: dict, host: HostBatch, e: int, a: int) -> None:
+    def _close_previous(tr: dict, truth: "_Truth", e: int, a: int) -> None:
         """Record the outcome of agent a's previous skill (it just ended) on its last decision."""
-        for rec in reversed(tr["decisions"]):
-            if rec["agent"] == a:
-                rec["result"] = T.Outcome(int(host.arrays["outcome"][e, a])).name.lower()
-                break
+        rec = tr["last"][a]
+        if rec is not None:
+            rec["result"] = _OUTCOME_NAMES[truth.outcome[e][a]]
 
     def _ask(self, items, ctx, stage: str) -> int:
         """Send requests grouped by backend; store answers in ctx. Returns tokens used."""
@@ -344,10 +409,10 @@ class Harness:
                         mine[:, a] = theirs[:, a]
         return action
 
-    def _finish(self, e: int, state, traces, shard, status: str) -> None:
+    def _finish(self, e: int, m: dict, traces, shard, status: str) -> None:
+        """Write episode e's final record; `m`: its dynamics.metrics as Python scalars."""
         tr = traces[e]
-        one = jax.tree.map(lambda x: x[e], state)
-        m = {k: np.asarray(v).item() for k, v in dynamics.metrics(one).items()}
+        m = dict(m)
         m.update(tokens=tr["tokens"], parse_failures=tr["parse_failures"], llm_calls=tr["llm_calls"])
         rec = {
             "schema": TRACE_SCHEMA, "episode_id": tr["episode_id"], "config_hash": self.config_hash,
@@ -382,6 +447,93 @@ class Harness:
         return results
 
 
+_SHORT_TEXTS: dict[str, bool] = {}
+
+
+def _may_read_as_letter(text: str) -> bool:
+    """Whether an option's text, or its line `X. text`, could normalise (as jaxworld.text.parse does)
+    to one or two characters, and so match a bare letter answer exactly. Memoised: menus repeat texts.
+
+    A line `X. text` keeps `X.` and every character of the text between the first and the last one that
+    is neither white space nor a dot; so it is at least 3 characters long when the text has such a one.
+    """
+    hit = _SHORT_TEXTS.get(text)
+    if hit is None:
+        if len(_SHORT_TEXTS) >= 1 << 16:
+            _SHORT_TEXTS.clear()
+        hit = len(P._norm(text)) <= 2 or not text.replace(".", "").strip()
+        _SHORT_TEXTS[text] = hit
+    return hit
+
+
+def parse_answer(menu: list, answer: str) -> P.ParseResult:
+    """`jaxworld.text.parse.parse`, with a fast path for the commonest answer, a bare option letter of
+    the menu (`B`): the same result, without normalising every option text on each call.
+
+    Why it is the same: such an answer is its own clean form, and its normal form is itself lower-cased;
+    it cannot hold a message, nor an `option`/`action` word; so parse returns the option of that letter
+    (rule 2) unless rule 1 finds an option whose text or line normalises to the answer, which needs a
+    text that `_may_read_as_letter` (then parse itself decides).
+    """
+    if 0 < len(answer) <= 2 and answer.isascii() and answer.isalpha() and answer.isupper():
+        hit = None
+        for o in menu:
+            if o.letter == answer:
+                hit = o
+            if not o.open_message and _may_read_as_letter(o.text):
+                hit = None
+                break
+        else:
+            if hit is not None:
+                if hit.open_message:
+                    return P.ParseResult(P.ParseStatus.EMPTY_MESSAGE, hit, None, "letter")
+                return P.ParseResult(P.ParseStatus.OK, hit, hit.command, "letter")
+    return P.parse(menu, answer)
+
+
+_SKILL_NAMES = {int(k): k.name.lower() for k in T.Skill}
+_OUTCOME_NAMES = {int(k): k.name.lower() for k in T.Outcome}
+
+
+@dataclasses.dataclass
+class _Lane:
+    """Episodes that step together: device state, their ids, traces and which rows are live."""
+
+    state: Any
+    slots: list[str]
+    traces: list[dict]
+    live: np.ndarray
+    stepped: bool = False  # a step was dispatched and its finished episodes are not yet written
+
+    @property
+    def size(self) -> int:
+        return len(self.slots)
+
+
+class _Truth:
+    """truth_at for every agent of a host batch at once (numpy over the batch, then Python lists)."""
+
+    def __init__(self, host: HostBatch):
+        a = host.arrays
+        hands, inside, is_cont = a["hands"], a["obj_in"], a["obj_is_container"]  # [B, A, 2], [B, O], [B, O]
+        held = hands >= 0
+        safe = np.maximum(hands, 0)
+        rows = np.arange(hands.shape[0])[:, None, None]
+        # A held container counts the targets inside it; anything else held counts one.
+        contents = (inside[:, None, None, :] == hands[..., None]).sum(-1)  # [B, A, 2]
+        each = np.where(is_cont[rows, safe], contents, 1)
+        self.room = a["agent_room"].tolist()
+        self.carrying = np.where(held, each, 0).sum(-1).tolist()
+        self.delivered = host.delivered().tolist()
+        self.explored = (a["room_status"] == int(T.RoomStatus.ALL)).sum(-1).tolist()
+        self.frame = a["frame"].tolist()
+        self.outcome = a["outcome"].tolist()
+
+    def __call__(self, e: int, a: int) -> dict:
+        return {"room": self.room[e][a], "carrying": self.carrying[e][a], "delivered": self.delivered[e],
+                "explored": self.explored[e][a]}
+
+
 def truth_at(host: HostBatch, e: int, a: int) -> dict:
     """What the simulator knows at a decision: the agent's room, how many targets it carries (container
     contents included), how many are delivered, and how many rooms it has fully explored."""
@@ -399,10 +551,16 @@ def truth_at(host: HostBatch, e: int, a: int) -> dict:
 def _compiled(params: T.Params, jax_team: tuple[str, ...], round_frames: int | None):
     """Jitted batch reset, decision step and JAX-seat policy, shared by harnesses of the same world."""
     policy = rollout.team_policy(jax_team)
+
+    def outcomes(s):  # what decides whether an episode is over, and how
+        return s.done, s.invalid_actions.sum(1), (s.obj_delivered & ~s.obj_is_container).sum(1)
+
     return (
         jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
         jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params, round_frames))),
         jax.jit(jax.vmap(lambda s: policy(None, s, params))),
+        jax.jit(outcomes),
+        jax.jit(jax.vmap(dynamics.metrics)),
     )
 
 

@@ -1,6 +1,6 @@
 """Harness overhead and batched generation.
 
-    python benchmarks/harness_overhead.py --batch 1024 --rounds 20
+    python benchmarks/harness_overhead.py --batch 1024 --rounds 30
 
 1. decisions/s of the whole loop (render, parse, step) with a scripted backend that answers at once;
 2. the `hf` backend on a tiny model: batched generation against one-by-one, at batch 64.
@@ -24,39 +24,34 @@ def scripted_answer(request):
     return m.group(1) if m else "A"
 
 
-def harness_rate(batch: int, rounds: int) -> dict:
+def harness_rate(batch: int, rounds: int, lanes: int | None = None) -> dict:
+    """`rounds` rounds of the harness's own loop (`Harness._rounds`: render, parse, trace, step, write
+    finished episodes), after one round of warm-up (compiling). A round is one pass over all lanes."""
     import jax
 
     from agents.harness import Harness
     from agents.llm.scripted import ScriptedBackend
+    from jaxworld import episodes
 
     with tempfile.TemporaryDirectory() as out:
         cfg = {"name": "overhead", "split": "train", "episodes": batch, "batch_size": batch, "style": "full",
                "agents": [{"planner": "react", "backend": "s"}], "output": out, "trace_prompts": False}
-        h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)})
-        from jaxworld import episodes
-
-        state = h._reset(episodes.specs(episodes.split_ids("train", batch)))
-        traces = [h._new_trace(e) for e in episodes.split_ids("train", batch)]
-        from jaxworld.text.host import HostBatch
-        from jaxworld.text.host import no_gc_pauses
-
-        def one_round(state):
-            host = HostBatch(state, h.params)
-            deciding = host.needs_decision()
-            commands = {}
-            with no_gc_pauses():
-                h._decide(host, deciding, traces, commands)
-            state = h._step(state, h._batch_action(commands, None, deciding))
-            return jax.block_until_ready(state), int(deciding.sum())
-
-        state, _ = one_round(state)  # compile
-        t0, decided = time.perf_counter(), 0
-        for _ in range(rounds):
-            state, n = one_round(state)
-            decided += n
-        seconds = time.perf_counter() - t0
-    return {"batch": batch, "rounds": rounds, "decisions": decided, "seconds": seconds,
+        h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)}, lanes=lanes)
+        with open(os.path.join(out, "traces.jsonl"), "w") as shard:
+            loop = h._rounds(episodes.split_ids("train", batch), shard)
+            next(loop)  # warm-up: the first round compiles the step
+            for _ in range(len(h._lanes) - 1):
+                next(loop)
+            for lane in h._lanes:  # compile what closing a step uses
+                jax.block_until_ready((h._outcomes(lane.state), h._batch_metrics(lane.state)))
+            t0, decided = time.perf_counter(), 0
+            for _ in range(rounds * len(h._lanes)):
+                decided += next(loop)
+            jax.block_until_ready([lane.state for lane in h._lanes])
+            seconds = time.perf_counter() - t0
+            n_lanes = len(h._lanes)
+            loop.close()
+    return {"batch": batch, "rounds": rounds, "lanes": n_lanes, "decisions": decided, "seconds": seconds,
             "decisions_per_s": decided / seconds}
 
 
@@ -89,14 +84,15 @@ def hf_speedup(batch: int, max_tokens: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1024)
-    ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=30)
+    ap.add_argument("--lanes", type=int, default=None, help="harness lanes (default: the harness's choice)")
     ap.add_argument("--hf-batch", type=int, default=64)
     ap.add_argument("--max-tokens", type=int, default=32)
     ap.add_argument("--json", default="benchmarks/results/harness_overhead.json")
     args = ap.parse_args()
-    h = harness_rate(args.batch, args.rounds)
-    print("| batch | rounds | decisions | decisions/s |\n|---|---|---|---|")
-    print(f"| {h['batch']} | {h['rounds']} | {h['decisions']} | {h['decisions_per_s']:,.0f} |")
+    h = harness_rate(args.batch, args.rounds, args.lanes)
+    print("| batch | lanes | rounds | decisions | decisions/s |\n|---|---|---|---|---|")
+    print(f"| {h['batch']} | {h['lanes']} | {h['rounds']} | {h['decisions']} | {h['decisions_per_s']:,.0f} |")
     g = hf_speedup(args.hf_batch, args.max_tokens)
     print("| hf batch | new tokens | batched (s) | one by one (s) | speedup | same outputs |\n|---|---|---|---|---|---|")
     print(f"| {g['batch']} | {g['max_tokens']} | {g['batched_s']:.2f} | {g['one_by_one_s']:.2f} | "

@@ -237,7 +237,7 @@ def _intervention(cfg: dict, queries: int, backends=None) -> dict:
     replaced = S.replace_law(laws, target, load_laws(cfg["manual_laws"])[0])
     options = {k: v for k, v in seat.get("options", {}).items() if k in ("answers", "constrained")}
     sampling = Sampling(temperature=0.7, max_tokens=eval_cfg["sampling"].get("max_tokens", 64))
-    result = {"episode_id": eid, "replaced": target, "by": replaced[[l.name for l in laws].index(target)].name}
+    result = {"episode_id": eid, "law": target, "by": replaced[[l.name for l in laws].index(target)].name}
     for name, law_set in (("original", laws), ("replaced", replaced)):
         planner = LLawCoPlanner(law_set=law_set, sampling=sampling, **options)
         r = S.intervention(backend, law_set, observation, menu, queries, sampling, planner=planner)
@@ -288,7 +288,7 @@ def report_markdown(name: str, table: str, extra: dict) -> str:
         parts += [f"| {n} | {100 * c / total:.1f}% |" for n, c in extra["law_frequency"].items()] + [""]
     if "intervention" in extra:
         iv = extra["intervention"]
-        parts += [f"## Intervention: {iv['replaced']!r} replaced by {iv['by']!r} "
+        parts += [f"## Intervention: {iv['law']!r} replaced by {iv['by']!r} "
                   f"(first state of {iv['episode_id']})\n", "| Action | original | replaced |", "|---|---|---|"]
         actions = sorted(set(iv["original"]["actions"]) | set(iv["replaced"]["actions"]))
         parts += [f"| {a} | {iv['original']['actions'].get(a, 0)} | {iv['replaced']['actions'].get(a, 0)} |"

@@ -16,10 +16,17 @@ from llawco.laws import Law, LawWarning, cited_law, load_laws, save_laws
 from llawco.traces import command_text, load_records, split
 
 
+# Files in a harness output folder that describe a run (git revision, package versions, table) rather than
+# its episodes: rewritten by every resumed run, so they must not invalidate the stages that read the traces.
+_RUN_METADATA = frozenset({"results.json", "results.md"})
+
+
 def _file_hash(path: str) -> str:
     h = hashlib.sha256()
     if os.path.isdir(path):
         for name in sorted(os.listdir(path)):
+            if name in _RUN_METADATA:
+                continue
             h.update(name.encode())
             h.update(_file_hash(os.path.join(path, name)).encode())
         return h.hexdigest()

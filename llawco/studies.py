@@ -46,7 +46,7 @@ def intervention(backend, laws: list[Law], observation: str, menu: list[Option],
                  planner: LLawCoPlanner | None = None) -> InterventionResult:
     """Ask the law-guided planner `n` times (seeds seed..seed+n-1) in one state under one law set."""
     planner = planner or LLawCoPlanner(law_set=list(laws), sampling=sampling)
-    requests = [planner.action_request(Decision("study", 0, 0, observation, seed + i)) for i in range(n)]
+    requests = [planner.action_request(Decision("study", 0, 0, observation, seed + i), menu) for i in range(n)]
     actions, cited = collections.Counter(), collections.Counter()
     for resp in backend.generate(requests):
         thought, action = split_thought(resp.text)

@@ -180,9 +180,16 @@ def test_shipped_llawco_configs_load():
 
     from llawco.pipeline import load_pipeline_config
 
+    from llawco.ablate import variant_configs
+    from llawco.laws import load_laws
+
     for path in glob.glob("configs/llawco/*.yaml"):
         cfg = load_pipeline_config(path)
         assert cfg["k"] >= 1
+        if cfg["manual_laws"]:
+            assert load_laws(cfg["manual_laws"])
+        if cfg["ablate"]:
+            assert "full" in variant_configs(cfg)
 
 
 def test_bounded_rounds_give_the_same_episodes(tmp_path):
@@ -253,3 +260,41 @@ def test_backend_option_errors_name_the_field():
         build_backends({"m": {"type": "hf", "model": "x", "allowed_decodng": "greedy"}})
     with pytest.raises(ValueError, match=r"backends.m: missing option\(s\) \['model'\]"):
         build_backends({"m": {"type": "openai"}})
+
+
+def test_lanes_give_the_same_traces(tmp_path):
+    """Stepping the batch in lanes (one steps while the other decides) changes nothing in any record."""
+    def records(lanes):
+        out = tmp_path / f"lanes{lanes}"
+        cfg = config(tmp_path, "coela", episodes=5, batch_size=4, output=str(out), trace_prompts=True)
+        results = Harness(cfg, {"m": ScriptedBackend(smart)}, lanes=lanes).run(progress=False)
+        recs = [json.loads(line) for f in sorted(out.glob("traces-*.jsonl")) for line in open(f)]
+        return results["summary"], sorted(recs, key=lambda r: r["episode_id"])
+
+    one = records(1)
+    assert len(one[1]) == 5 and all(r["decisions"] for r in one[1])
+    assert records(2) == one
+    assert records(3) == one  # unequal lanes: the last has an idle row
+
+
+def test_parse_answer_equals_the_parser():
+    """The harness's fast path for bare letters answers exactly as jaxworld.text.parse.parse."""
+    from agents.harness import parse_answer
+    from jaxworld import types as T
+    from jaxworld.text import parse as P
+    from jaxworld.text.menu import Command, Option, letters
+
+    texts = ["go to <Kitchen> (2000)", "explore current room <Office> (4000)", "wait", "a", " B. ", "b.",
+             "c ..", ". . .", "  ", "", "send a message: hi", "AB", "transport objects I'm holding to the bed"]
+    answers = ["A", "B", "C", "D", "Z", "AA", "AB", "a", "b", "", " A", "A.", "ZZ", "É", "A\n"]
+    menus = []
+    for start in range(len(texts)):
+        chosen = texts[start:] + texts[:start]
+        for n in (1, 3, len(texts)):
+            opts = [Option(letter, t, Command(T.Skill.GO_TO, i)) for i, (letter, t) in enumerate(zip(letters(n), chosen))]
+            menus.append(opts)
+            menus.append(opts + [Option(letters(n + 1)[-1], "send a message: <your message>",
+                                        Command(T.Skill.SEND_MESSAGE), (), True)])
+    for menu in menus:
+        for answer in answers + [o.letter for o in menu]:
+            assert parse_answer(menu, answer) == P.parse(menu, answer), (menu, answer)

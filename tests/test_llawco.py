@@ -219,6 +219,12 @@ def test_law_frequency_and_intervention_study(tmp_path):
     assert before.cited["Begin with a Plan"] == 15 and after.cited["Prioritize Immediate Action"] == 20
     with pytest.raises(ValueError, match="no law named 'Nope'"):
         replace_law(laws, "Nope", laws[0])
+    # Regression: a constrained planner gets the state's menu as its allowed answers (they were missing).
+    from llawco.inference import LLawCoPlanner
+
+    constrained = LLawCoPlanner(law_set=laws, constrained=True)
+    pick_last = ScriptedBackend(lambda r: r.allowed[-1] if r.allowed else "no menu")
+    assert intervention(pick_last, laws, "obs", menu, n=3, planner=constrained).actions == {menu[-1].text: 3}
 
 
 def test_law_stability_tools(tmp_path, traces):
@@ -279,6 +285,7 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     studies = results["studies"]
     assert set(studies["first_step_agreement"]) == {"full vs seed1"}
     assert sum(studies["intervention"]["original"]["actions"].values()) == 4
+    assert studies["intervention"]["law"] and studies["intervention"]["by"] == "Prioritize Containers"
     assert load_laws(str(out / "manual_laws" / "laws.yaml")) == load_laws(str(tmp_path / "manual.yaml"))
     mixed = stages.read_jsonl(str(out / "mixed_laws" / "reasons.jsonl"))
     assert any(not r["failed"] for r in mixed) and any(r["failed"] for r in mixed)
@@ -383,3 +390,25 @@ def test_tuned_adapters_are_registered_with_served_models(tmp_path):
            "sft": {"lora": True}}
     assert eval_config(cfg, None, tuned)["backends"]["v"]["model"] == "llawco-abc123"
     assert eval_config({**cfg, "sft": None}, None, None)["backends"]["v"]["model"] == "Base/Model"
+
+
+def test_cached_stages_ignore_run_metadata_of_a_trace_folder(tmp_path):
+    """Regression: every resumed collection rewrites results.json (git revision, versions); that must not
+    invalidate the stages that read the traces (it once retrained a backbone). New episodes must."""
+    traces = tmp_path / "traces"
+    traces.mkdir()
+    (traces / "traces-00000.jsonl").write_text('{"episode_id": "a"}\n')
+    (traces / "results.json").write_text('{"git_revision": "1"}')
+    built = []
+    out = str(tmp_path / "artifact.jsonl")
+
+    def build():
+        built.append(1)
+        (tmp_path / "artifact.jsonl").write_text("x")
+
+    assert stages.cached_stage(out, [str(traces)], {"k": 5}, build)
+    (traces / "results.json").write_text('{"git_revision": "2"}')
+    (traces / "results.md").write_text("table")
+    assert not stages.cached_stage(out, [str(traces)], {"k": 5}, build)
+    (traces / "traces-00001.jsonl").write_text('{"episode_id": "b"}\n')
+    assert stages.cached_stage(out, [str(traces)], {"k": 5}, build) and len(built) == 2

@@ -104,6 +104,22 @@ def test_think_then_answer_among_allowed(hf):
         Request(answer_after="Action:")
 
 
+def test_think_then_choose_in_one_decoding_loop(tiny_model):
+    """With greedy allowed decoding the thought and the answer share one KV cache; the answer is always
+    allowed, a thought that runs out of tokens gets the marker fed, and batching changes nothing."""
+    greedy = HFBackend(tiny_model, batch_size=3, allowed_decoding="greedy")
+    options = ("go to <Kitchen> (2000)", "go to <Office> (1000)", "explore current room <Bedroom> (3000)")
+    reqs = [Request.chat([{"role": "user", "content": f"state {i}: think, then act"}],
+                         Sampling(temperature=0.0 if i % 2 else 0.9, max_tokens=2 + i), i, options, "Action:")
+            for i in range(5)]
+    out = greedy.generate(reqs)
+    assert [r.text for r in out] == [greedy.generate([r])[0].text for r in reqs]
+    for r, req in zip(out, reqs):
+        thought, _, answer = r.text.rpartition("Action: ")
+        assert answer in options and r.finish_reason == "choice" and "Action:" not in thought
+        assert r.completion_tokens <= req.sampling.max_tokens + 20
+
+
 def test_cache_hits_and_skips_unseeded_samples(tmp_path):
     calls = []
     inner = ScriptedBackend(lambda r: calls.append(1) or "A")

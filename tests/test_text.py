@@ -180,3 +180,63 @@ def test_dialogue_is_rendered_with_sender(world):
 def test_letters():
     assert M.letters(3) == ["A", "B", "C"]
     assert M.letters(28)[-2:] == ["AA", "AB"]
+
+
+def test_agent_records_match_the_episode_fields(hosts):
+    """The numpy-derived record (bit masks, rolled history) says what the episode's own fields say."""
+    objects = range(T.NUM_OBJECTS)
+    for hb in hosts:
+        for e in range(hb.size):
+            ep = hb.episode(e)
+            for a in range(PARAMS.num_agents):
+                rec = ep.record(a)
+                here, frame, _, h0, h1, in0, in1, targets, containers, delivered, n_hist = rec[: H.STATUS]
+                known, state, room = ep["mem_known"][a], ep["mem_state"][a], ep["mem_room"][a]
+                floor = [known[o] and state[o] == T.MemState.ON_FLOOR for o in objects]
+                lying = [o for o in objects if floor[o] and ep["obj_valid"][o]]
+                assert (here, frame, [h0, h1]) == (ep["agent_room"][a], ep["frame"], ep["hands"][a])
+                assert rec[H.STATUS:H.FOUND] == ep["room_status"][a]
+                for r in range(T.MAX_ROOMS):
+                    assert list(H.BITS[rec[H.FOUND + r]]) == [o for o in objects if floor[o] and room[o] == r]
+                assert list(H.BITS[targets]) == [o for o in lying if not ep["obj_is_container"][o]]
+                assert list(H.BITS[containers]) == [o for o in lying if ep["obj_is_container"][o]]
+                assert list(H.BITS[delivered]) == [o for o in range(T.NUM_TARGETS)
+                                                   if known[o] and state[o] == T.MemState.DELIVERED]
+                for h, inside in ((h0, in0), (h1, in1)):
+                    assert list(H.BITS[inside]) == ([o for o in objects if ep["obj_in"][o] == h] if h >= 0 else [])
+                count = ep["hist_count"][a]
+                slots = [n % T.HISTORY_LEN for n in range(max(0, count - T.HISTORY_LEN), count)]
+                assert n_hist == len(slots)
+                assert R.previous_actions(ep, a) == [
+                    (ep["hist_frame"][a][s], R.action_text(ep, ep["hist_skill"][a][s], *ep["hist_arg"][a][s]),
+                     ep["hist_outcome"][a][s]) for s in slots]
+
+
+def test_menus_are_fresh_lists_of_shared_options(hosts):
+    ep = hosts[1].episode(2)
+    first = M.build_menu(ep, 0)
+    first.append(M.Option("Z", "not an option", M.Command(T.Skill.WAIT)))
+    again = M.build_menu(ep, 0)
+    assert again == first[:-1] and again is not first
+    assert M.build_menu(ep, 0, message="hi")[-1] == M.Option(again[-1].letter, "send a message: hi",
+                                                             M.Command(T.Skill.SEND_MESSAGE, text="hi"))
+    # A menu edited by the caller is rendered as given.
+    text = R.render(ep, 0, PARAMS, again[:2], "full")
+    assert text.endswith("Available actions:\n" + "\n".join(o.line() for o in again[:2]))
+
+
+def test_action_text_outside_the_tables():
+    ep = H.HostBatch(_advance()(episodes.specs(episodes.split_ids("test", 1)), 0), PARAMS).episode(0)
+    assert R.action_text(ep, T.Skill.GO_TO, T.MAX_ROOMS, 0) == f"go to room #{T.MAX_ROOMS}"
+    assert R.action_text(ep, T.Skill.GRASP_TARGET, -1, 0) == "go grasp target object object #-1"
+    assert R.action_text(ep, T.Skill.PUT_IN, 0, 99).endswith("into the container object #99")
+    assert R.action_text(ep, 99, 0, 0) == "an invalid action"
+
+
+def test_shared_bit_memo_stays_bounded():
+    from jaxworld.text.host import BITS, _bits
+
+    for mask in range(BITS.MAX + 10):
+        assert BITS[mask] == _bits(mask) or mask % 997
+    assert len(BITS) <= BITS.MAX
+    assert BITS[0b1011] == (0, 1, 3)

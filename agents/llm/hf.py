@@ -65,33 +65,121 @@ class HFBackend:
     def generate(self, requests: Sequence[Request]) -> list[Response]:
         out: list[Response | None] = [None] * len(requests)
         prompts = {i: self._encode(self.prompt_text(r)) for i, r in enumerate(requests)}
-        free = [i for i, r in enumerate(requests) if r.allowed is None or r.answer_after is not None]
-        # Thinking first: free text up to the marker, then the answer is scored after it.
-        think = {i: dataclasses.replace(requests[i], sampling=dataclasses.replace(
-                     requests[i].sampling, stop=tuple(requests[i].sampling.stop) + (requests[i].answer_after,)))
-                 for i in free if requests[i].answer_after is not None}
-        # Length-sorted batches waste less padding.
-        free.sort(key=lambda i: len(prompts[i]))
-        for lo in range(0, len(free), self.batch_size):
-            chunk = free[lo: lo + self.batch_size]
-            for i, resp in zip(chunk, self._generate([prompts[i] for i in chunk], [think.get(i, requests[i]) for i in chunk])):
+        think = [i for i, r in enumerate(requests) if r.answer_after is not None]
+        one_pass = self.allowed_decoding == "greedy"  # thought and answer in one decoding loop
+        free = [i for i, r in enumerate(requests) if r.allowed is None or (r.answer_after is not None and not one_pass)]
+        # Two passes (scored answers): free text up to the marker, then the answer is scored after it.
+        two_pass = {i: dataclasses.replace(requests[i], sampling=dataclasses.replace(
+                        requests[i].sampling, stop=tuple(requests[i].sampling.stop) + (requests[i].answer_after,)))
+                    for i in free if requests[i].answer_after is not None}
+        for chunk in self._chunks(free, prompts):
+            for i, resp in zip(chunk, self._generate([prompts[i] for i in chunk], [two_pass.get(i, requests[i]) for i in chunk])):
                 out[i] = resp
-        scored = [i for i, r in enumerate(requests) if r.allowed is not None]
+        if one_pass:
+            for chunk in self._chunks(think, prompts):
+                for i, resp in zip(chunk, self._think_then_choose([prompts[i] for i in chunk], [requests[i] for i in chunk])):
+                    out[i] = resp
+        scored = [i for i, r in enumerate(requests) if r.allowed is not None and not (one_pass and i in think)]
         contexts = {}
         for i in scored:
-            if i in think:
+            if i in two_pass:
                 # The answer follows the marker after a space, as written in training data ("Action: B").
-                lead = out[i].text.rstrip() + ("\n" if out[i].text.strip() else "") + requests[i].answer_after
-                contexts[i] = (lead, self._encode(self.prompt_text(requests[i]) + lead), " ")
+                contexts[i] = (self._lead(out[i].text, requests[i].answer_after), " ")
+                contexts[i] = contexts[i] + (self._encode(self.prompt_text(requests[i]) + contexts[i][0]),)
             else:
-                contexts[i] = ("", prompts[i], "")
+                contexts[i] = ("", "", prompts[i])
         choose = self._choose_greedy if self.allowed_decoding == "greedy" else self._choose
-        for i, (choice, n_answer) in zip(scored, choose([contexts[i][1] for i in scored],
+        for i, (choice, n_answer) in zip(scored, choose([contexts[i][2] for i in scored],
                                                         [requests[i].allowed for i in scored],
-                                                        [contexts[i][2] for i in scored])):
-            lead, space = contexts[i][0], contexts[i][2]
-            thought_tokens = out[i].completion_tokens if i in think else 0
+                                                        [contexts[i][1] for i in scored])):
+            lead, space = contexts[i][0], contexts[i][1]
+            thought_tokens = out[i].completion_tokens if i in two_pass else 0
             out[i] = Response(lead + space + choice, len(prompts[i]), thought_tokens + n_answer, "choice")
+        return out
+
+    def _chunks(self, rows: list[int], prompts: dict[int, list[int]]):
+        """Length-sorted batches (they waste less padding)."""
+        rows = sorted(rows, key=lambda i: len(prompts[i]))
+        for lo in range(0, len(rows), self.batch_size):
+            yield rows[lo: lo + self.batch_size]
+
+    @staticmethod
+    def _lead(thought: str, marker: str) -> str:
+        return thought.rstrip() + ("\n" if thought.strip() else "") + marker
+
+    @torch.no_grad()
+    def _think_then_choose(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
+        """One decoding loop per batch, one KV cache: each row writes its thought (greedy or sampled with
+        its own seeded generator) until it writes the marker (`answer_after`), ends, or runs out of tokens;
+        then the marker is fed if it was not written; then the answer is decoded greedily through the
+        prefix tree of the row's allowed answers. No second pass over the prompt."""
+        n, pad, eos = len(prompts), self.tokenizer.pad_token_id, self.tokenizer.eos_token_id
+        ids, mask = self._padded(prompts)
+        gens = [torch.Generator(device="cpu").manual_seed(int(r.seed) if r.seed is not None else 0) for r in requests]
+        phase = ["think"] * n  # think -> force (feed the marker) -> choose -> done
+        thought: list[list[int]] = [[] for _ in range(n)]
+        forced: list[list[int]] = [[] for _ in range(n)]
+        options: list[list[list[int]] | None] = [None] * n
+        alive: list[list[int]] = [[] for _ in range(n)]
+        depth = [0] * n
+        past, step_ids = None, ids
+        position = (mask.cumsum(-1) - 1).clamp(min=0)
+        while True:
+            for row, r in enumerate(requests):  # rows whose answer is already decided need no forward
+                if phase[row] == "choose" and options[row] is None:
+                    written = self.tokenizer.decode(thought[row], skip_special_tokens=True)
+                    space = "" if written.endswith((" ", "\n")) and r.answer_after in written else " "
+                    options[row] = self._answer_tokens(r.allowed, space)
+                    alive[row] = list(range(len(r.allowed)))
+                if phase[row] == "choose" and len(alive[row]) == 1:
+                    phase[row] = "done"
+            if all(p == "done" for p in phase):
+                break
+            outputs = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position, cache=past,
+                                 use_cache=True, logits_to_keep=1)
+            past = outputs.cache
+            logits = outputs.logits[:, -1, :].float().cpu()
+            greedy = torch.argmax(logits, -1).tolist()
+            feed = []
+            for row, r in enumerate(requests):
+                if phase[row] == "think":
+                    s = r.sampling
+                    tok = greedy[row] if s.greedy else self._pick(logits[row], s.temperature, s.top_p, gens[row])
+                    if tok in self.stop_ids or len(thought[row]) >= s.max_tokens:
+                        marker = self.tokenizer(self._lead(self.tokenizer.decode(thought[row], skip_special_tokens=True),
+                                                           r.answer_after)[-len(r.answer_after) - 1:],
+                                                add_special_tokens=False)["input_ids"]
+                        forced[row], phase[row] = marker, "force"
+                    else:
+                        thought[row].append(tok)
+                        if r.answer_after in self.tokenizer.decode(thought[row], skip_special_tokens=True):
+                            phase[row] = "choose"
+                        feed.append(tok)
+                        continue
+                if phase[row] == "force":
+                    feed.append(forced[row].pop(0))
+                    if not forced[row]:
+                        phase[row] = "choose"
+                    continue
+                if phase[row] == "choose":
+                    opts, nxt = options[row], {}
+                    for j in alive[row]:  # an answer that ends here competes through the end token
+                        nxt.setdefault(opts[j][depth[row]] if depth[row] < len(opts[j]) else eos, []).append(j)
+                    best = max(nxt, key=lambda t: (float(logits[row, t]), -min(nxt[t])))
+                    alive[row], depth[row] = nxt[best], depth[row] + 1
+                    feed.append(best)
+                    continue
+                feed.append(pad)
+            step_ids = torch.tensor(feed, dtype=torch.long, device=self.device)[:, None]
+            mask = torch.cat([mask, torch.ones((n, 1), dtype=torch.long, device=self.device)], 1)
+            position = position[:, -1:] + 1
+        out = []
+        for row, r in enumerate(requests):
+            text = self.tokenizer.decode(thought[row], skip_special_tokens=True)
+            text = text[: text.find(r.answer_after)] if r.answer_after in text else text
+            j = min(alive[row])
+            out.append(Response(self._lead(text, r.answer_after) + " " + r.allowed[j], len(prompts[row]),
+                                len(thought[row]) + len(options[row][j]), "choice"))
         return out
 
     # -- decoding

@@ -2,8 +2,8 @@
 # share. The thought is written freely, the action after "Action:" is decoded among the menu's options.
 name: llawco_cpu
 split: test
-episodes: 48
-batch_size: 48
+episodes: 24
+batch_size: 24
 style: compact
 agents:
   - {planner: llawco, backend: tiny, options: {constrained: true, answers: texts}}

@@ -12,13 +12,14 @@ backbone:
 tau: 0.8
 k: 5
 answers: texts
-analyst: {kind: rules, thoughts: short}
+analyst: {kind: rules, thoughts: short, max_break_rate: 0.3}  # heuristic teams break a law in ~1 of 3 decisions: keep the better 40%
 reflect_agents: [0]
 manual_laws: configs/laws/manual.yaml
-sft: {lora: true, rank: 8, alpha: 16, epochs: 1, batch_size: 8, learning_rate: 0.001, max_length: 1024, max_steps: 80}
+# Full fine-tuning: a LoRA on this 1.1 M model did not learn the thought format in a CPU budget (measured).
+sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.001, max_length: 1024, max_steps: 40}
 eval: {config: configs/eval/llawco_cpu.yaml}
 sft_cache: runs/llawco/cpu_demo/sft-cache
 ablate:
   variants: [full, no_sft, no_sft_rag, no_laws, manual_laws, plus_manual_laws, no_filter, manual_laws_inf, mixed_laws]
   k: [3, 5, 10]
-  seeds: [1, 2]
+  seeds: [1]

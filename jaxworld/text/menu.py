@@ -8,6 +8,7 @@ import numpy as np
 
 from jaxworld import messages
 from jaxworld import types as T
+from jaxworld.text.host import BITS, StaticText
 
 MESSAGE_PREFIX = "send a message:"
 
@@ -63,6 +64,62 @@ _TRANSPORT = ("transport objects I'm holding to the bed", Command(T.Skill.TRANSP
 _OPEN_MESSAGE = (f"{MESSAGE_PREFIX} <your message>", Command(T.Skill.SEND_MESSAGE), (), True)
 
 
+def _option(st: StaticText, key: tuple[int, int, int, int]) -> Option:
+    """The option at menu position `pos` for one command of this episode (every option but a written message)."""
+    pos, skill, arg0, arg1 = key
+    rooms, labels = st.room_labels, st.obj_labels
+    if skill == T.Skill.GO_TO:
+        entry = (f"go to {rooms[arg0]}", Command(T.Skill.GO_TO, arg0), (rooms[arg0],), False)
+    elif skill == T.Skill.EXPLORE:
+        entry = (f"explore current room {rooms[arg0]}", _EXPLORE, (), False)
+    elif skill == T.Skill.GRASP_TARGET:
+        entry = (f"go grasp target object {labels[arg0]}", Command(T.Skill.GRASP_TARGET, arg0), (labels[arg0],), False)
+    elif skill == T.Skill.GRASP_CONTAINER:
+        entry = (f"go grasp container {labels[arg0]}", Command(T.Skill.GRASP_CONTAINER, arg0), (labels[arg0],), False)
+    elif skill == T.Skill.PUT_IN:
+        lt, lc = labels[arg0], labels[arg1]
+        entry = (f"put {lt} into the container {lc}", Command(T.Skill.PUT_IN, arg0, arg1), (lt, lc), False)
+    elif skill == T.Skill.TRANSPORT:
+        entry = _TRANSPORT
+    else:  # the open send-message option
+        entry = _OPEN_MESSAGE
+    return Option(_letter_at(pos), *entry)
+
+
+def _letter_at(i: int) -> str:
+    return _LETTERS[i] if i < len(_LETTERS) else _letter(i)
+
+
+# Blocks of options, memoised per episode (StaticText.memos), as are the options themselves: the same
+# objects serve every round and every agent whose menu has that block at that position, so that a menu
+# costs a few look-ups and allocates almost nothing.
+def _block(st: StaticText, start: int, commands) -> tuple[Option, ...]:
+    option = st.memos[_option]
+    return tuple([option[pos, skill, arg0, arg1] for pos, (skill, arg0, arg1) in enumerate(commands, start)])
+
+
+def _room_block(st: StaticText, here: int) -> tuple[Option, ...]:
+    """Go to every other room, then explore this one: always the head of the menu (letters from A)."""
+    return _block(st, 0, [(T.Skill.GO_TO, r, 0) for r in st.valid_rooms if r != here] + [(T.Skill.EXPLORE, here, 0)])
+
+
+def _grasp_block(st: StaticText, key: tuple[int, int, int]) -> tuple[Option, ...]:
+    """Grasp the known targets, then the known containers, lying on the floor (bit masks), from `start`."""
+    start, targets, containers = key
+    return _block(st, start, [(T.Skill.GRASP_TARGET, o, 0) for o in BITS[targets]]
+                  + [(T.Skill.GRASP_CONTAINER, o, 0) for o in BITS[containers]])
+
+
+def _hold_block(st: StaticText, key: tuple[int, int, int, bool, bool]) -> tuple[Option, ...]:
+    """Put each held target into each held container with room left (`fits`), then transport."""
+    start, hands, fits = key[0], key[1:3], key[3:5]
+    is_cont = st.container_mask
+    held_targets = [h for h in hands if h >= 0 and not is_cont >> h & 1]
+    commands = [(T.Skill.PUT_IN, t, c) for c, fit in zip(hands, fits) if c >= 0 and is_cont >> c & 1 and fit
+                for t in held_targets]
+    return _block(st, start, commands + [(T.Skill.TRANSPORT, 0, 0)])
+
+
 def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None = None) -> list[Option]:
     """Options for agent `a` of one host episode (see HostBatch.episode), in a fixed order:
     rooms, explore, targets, containers, put-in, transport, message.
@@ -70,35 +127,23 @@ def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None
     `message`: the text of the send-message option (CoELA writes it first); None leaves the option open,
     so that the answer itself carries the text (`send a message: ...`).
     """
-    rooms, labels = ep["room_labels"], ep["obj_labels"]
-    here = ep["agent_room"][a]
-    entries = [(f"go to {rooms[r]}", Command(T.Skill.GO_TO, r), (rooms[r],), False)
-               for r, valid in enumerate(ep["room_valid"]) if valid and r != here]
-    entries.append((f"explore current room {rooms[here]}", _EXPLORE, (), False))
-    hands = ep["hands"][a]
-    free = hands.count(-1)
-    is_cont = ep["obj_is_container"]
+    st = ep["static"]
+    memos = st.memos
+    here, _, _, hand0, hand1, inside0, inside1, targets, containers = ep.record(a)[:9]  # host.HEAD
+    menu = list(memos[_room_block][here])
+    free = (hand0 == -1) + (hand1 == -1)
     if free:
-        known, state, valid = ep["mem_known"][a], ep["mem_state"][a], ep["obj_valid"]
-        lying = [o for o, k in enumerate(known) if k and valid[o] and state[o] == T.MemState.ON_FLOOR]
-        entries += [(f"go grasp target object {labels[o]}", Command(T.Skill.GRASP_TARGET, o), (labels[o],), False)
-                    for o in lying if not is_cont[o]]
-        entries += [(f"go grasp container {labels[o]}", Command(T.Skill.GRASP_CONTAINER, o), (labels[o],), False)
-                    for o in lying if is_cont[o]]
+        menu += memos[_grasp_block][len(menu), targets, containers]
     if free < 2:
-        held_targets = [h for h in hands if h >= 0 and not is_cont[h]]
-        for c in (h for h in hands if h >= 0 and is_cont[h]):
-            if ep["obj_in"].count(c) < T.CONTAINER_CAPACITY:
-                for t in held_targets:
-                    lt, lc = labels[t], labels[c]
-                    entries.append((f"put {lt} into the container {lc}", Command(T.Skill.PUT_IN, t, c), (lt, lc), False))
-        entries.append(_TRANSPORT)
+        cap = T.CONTAINER_CAPACITY
+        menu += memos[_hold_block][len(menu), hand0, hand1, inside0.bit_count() < cap, inside1.bit_count() < cap]
     if allow_message:
         if message is None:
-            entries.append(_OPEN_MESSAGE)
+            menu.append(memos[_option][len(menu), T.Skill.SEND_MESSAGE, 0, 0])
         else:
-            entries.append((f"{MESSAGE_PREFIX} {message}", Command(T.Skill.SEND_MESSAGE, text=message), (), False))
-    return [Option(letter, *entry) for letter, entry in zip(letters(len(entries)), entries)]
+            menu.append(Option(_letter_at(len(menu)), f"{MESSAGE_PREFIX} {message}",
+                               Command(T.Skill.SEND_MESSAGE, text=message)))
+    return menu
 
 
 def command_arrays(commands: dict[tuple[int, ...], Command], shape: tuple[int, ...], params: T.Params) -> T.Action:

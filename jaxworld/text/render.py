@@ -1,14 +1,17 @@
 """Text observations of one agent, in two styles: `full` (natural language) and `compact` (terse).
 
 Everything said comes from the agent's own memory, hands and inbox, never from hidden state. Both styles
-are pure functions of a host episode (see :class:`jaxworld.text.host.HostBatch`) and the agent index.
+are pure functions of a host episode (see :class:`jaxworld.text.host.HostBatch`) and the agent index. They
+read the agent's record (host.agent_records: object sets are bit masks computed with numpy for the
+whole batch), so that no sentence loops over all objects.
 """
 
 from __future__ import annotations
 
 from jaxworld import types as T
 from jaxworld.messages import decode
-from jaxworld.text.menu import Option, object_label, room_label
+from jaxworld.text.host import BITS, FOUND, HEAD, HIST, SEEN, STATUS, StaticText
+from jaxworld.text.menu import Option
 
 STYLES = ("full", "compact")
 DIALOGUE_LAST = 8
@@ -31,31 +34,60 @@ def goal_text(ep: dict) -> str:
     return ep["static"].goal
 
 
-def _safe_label(ep, kind, index):
+def _safe_label(st: StaticText, kind: str, index: int) -> str:
     if kind == "room":
-        return ep["room_labels"][index] if 0 <= index < T.MAX_ROOMS and ep["room_valid"][index] else f"room #{index}"
-    return ep["obj_labels"][index] if 0 <= index < T.NUM_OBJECTS else f"object #{index}"
+        return st.room_labels[index] if 0 <= index < T.MAX_ROOMS and st.room_valid[index] else f"room #{index}"
+    return st.obj_labels[index] if 0 <= index < T.NUM_OBJECTS else f"object #{index}"
 
 
-def action_text(ep: dict, skill: int, arg0: int, arg1: int) -> str:
-    """A skill command in the menu's words."""
+def _command_text(st: StaticText, skill: int, arg0: int, arg1: int) -> str:
     fixed = _FIXED_TEXT.get(skill)
     if fixed is not None:
         return fixed
     if skill == T.Skill.GO_TO:
-        return "go to " + _safe_label(ep, "room", arg0)
+        return "go to " + _safe_label(st, "room", arg0)
     if skill == T.Skill.GRASP_TARGET:
-        return "go grasp target object " + _safe_label(ep, "obj", arg0)
+        return "go grasp target object " + _safe_label(st, "obj", arg0)
     if skill == T.Skill.GRASP_CONTAINER:
-        return "go grasp container " + _safe_label(ep, "obj", arg0)
+        return "go grasp container " + _safe_label(st, "obj", arg0)
     if skill == T.Skill.PUT_IN:
-        return f"put {_safe_label(ep, 'obj', arg0)} into the container {_safe_label(ep, 'obj', arg1)}"
+        return f"put {_safe_label(st, 'obj', arg0)} into the container {_safe_label(st, 'obj', arg1)}"
     return "an invalid action"
+
+
+def _one_arg_texts(st: StaticText) -> dict[int, list[str]]:
+    """{skill: [text of the command with arg0 = i]} for the skills whose text ignores arg1 and for every
+    in-range arg0: built once per episode with _command_text, so a look-up says exactly the same."""
+    out = {int(skill): [_command_text(st, skill, i, 0) for i in range(n)]
+           for skill, n in ((T.Skill.GO_TO, T.MAX_ROOMS), (T.Skill.GRASP_TARGET, T.NUM_OBJECTS),
+                            (T.Skill.GRASP_CONTAINER, T.NUM_OBJECTS))}
+    out.update({int(skill): [text] * T.NUM_OBJECTS for skill, text in _FIXED_TEXT.items()})
+    return out
+
+
+def _fill_one_arg_texts(st: StaticText) -> dict[int, list[str]]:
+    st.one_arg_texts = _one_arg_texts(st)
+    return st.one_arg_texts
+
+
+def _action_text(st: StaticText, skill: int, arg0: int, arg1: int) -> str:
+    texts = st.one_arg_texts or _fill_one_arg_texts(st)
+    table = texts.get(skill)
+    if table is not None and 0 <= arg0 < len(table):
+        return table[arg0]
+    return _command_text(st, skill, arg0, arg1)
+
+
+def action_text(ep: dict, skill: int, arg0: int, arg1: int) -> str:
+    """A skill command in the menu's words."""
+    return _action_text(ep["static"], skill, arg0, arg1)
 
 
 def dialogue(ep: dict, a: int, params: T.Params, last: int = DIALOGUE_LAST) -> list[tuple[int, int, str]]:
     """(sender, frame, text) of the last messages agent a received or sent, oldest first."""
     count, cap = ep["msg_count"], params.message_capacity
+    if not count:  # the common case: no message field is read (converted) at all
+        return []
     out = []
     for n in range(max(0, count - cap), count):
         slot = n % cap
@@ -65,66 +97,77 @@ def dialogue(ep: dict, a: int, params: T.Params, last: int = DIALOGUE_LAST) -> l
     return out[-last:]
 
 
+_N_HIST = HEAD.index("n_hist")
+
+
+def _history(st: StaticText, rec: list[int]) -> list[tuple[int, str, int]]:
+    """(frame started, action text, outcome) of the last HISTORY_LEN skills in an agent record, oldest first."""
+    return [(rec[i], _action_text(st, rec[i + 1], rec[i + 2], rec[i + 3]), rec[i + 4])
+            for i in range(HIST, HIST + 5 * rec[_N_HIST], 5)]
+
+
+def _history_lines(st: StaticText, rec: list[int], template: str, outcomes: dict[int, str], last: int) -> list[str]:
+    """The last `last` entries of _history, each as `template.format(frame, text, outcome text)`; the hot
+    loop of a prompt, so without the intermediate tuples."""
+    texts = st.one_arg_texts or _fill_one_arg_texts(st)
+    fmt, end = template.format, HIST + 5 * rec[_N_HIST]
+    out = []
+    for i in range(max(HIST, end - 5 * last), end, 5):
+        f, skill, arg0, arg1, o = rec[i:i + 5]
+        table = texts.get(skill)
+        text = table[arg0] if table is not None and 0 <= arg0 < len(table) else _command_text(st, skill, arg0, arg1)
+        out.append(fmt(f, text, outcomes[o]))
+    return out
+
+
 def previous_actions(ep: dict, a: int) -> list[tuple[int, str, int]]:
     """(frame started, action text, outcome) of agent a's last HISTORY_LEN skills, oldest first."""
-    count = ep["hist_count"][a]
-    out = []
-    for n in range(max(0, count - T.HISTORY_LEN), count):
-        slot = n % T.HISTORY_LEN
-        out.append((ep["hist_frame"][a][slot],
-                    action_text(ep, ep["hist_skill"][a][slot], *ep["hist_arg"][a][slot]),
-                    ep["hist_outcome"][a][slot]))
-    return out
-
-
-def _held(ep, a):
-    """[(object label, [content labels])] for each hand (None when empty)."""
-    out = []
-    for h in ep["hands"][a]:
-        if h < 0:
-            out.append(None)
-        else:
-            inside = [object_label(ep, o) for o, c in enumerate(ep["obj_in"]) if c == h]
-            out.append((object_label(ep, h), inside))
-    return out
-
-
-def _found_by_room(ep, a) -> dict[int, list[str]]:
-    """{room: labels of the objects agent a last saw lying there}, in object order."""
-    known, state, mroom, labels = ep["mem_known"][a], ep["mem_state"][a], ep["mem_room"][a], ep["obj_labels"]
-    out: dict[int, list[str]] = {}
-    for o in range(T.NUM_OBJECTS):
-        if known[o] and state[o] == T.MemState.ON_FLOOR:
-            out.setdefault(mroom[o], []).append(labels[o])
-    return out
-
-
-def _delivered(ep, a):
-    known, state = ep["mem_known"][a], ep["mem_state"][a]
-    return [object_label(ep, o) for o in range(T.NUM_TARGETS) if known[o] and state[o] == T.MemState.DELIVERED]
+    return _history(ep["static"], ep.record(a))
 
 
 def _name(a):
     return T.AGENT_NAMES[a]
 
 
+def _labels(st: StaticText, mask: int) -> list[str]:
+    """Labels of the objects in a bit mask of the record, in object order."""
+    labels = st.obj_labels
+    return [labels[o] for o in BITS[mask]]
+
+
+_HANDS = HEAD.index("hand0")
+
+
+def _held(st: StaticText, rec: list[int]) -> list[tuple[str, list[str]] | None]:
+    """[(object label, [content labels])] for each hand (None when empty)."""
+    h0, h1, in0, in1 = rec[_HANDS:_HANDS + 4]
+    return [None if h < 0 else (st.obj_labels[h], _labels(st, inside)) for h, inside in ((h0, in0), (h1, in1))]
+
+
+def _seen(st: StaticText, rec: list[int], b: int) -> tuple[int, int, list[str]]:
+    """(frame, room, labels of what it held) of agent b when the agent of `rec` last saw it (frame -1: never)."""
+    frame, room, *hands = rec[SEEN + 4 * b:SEEN + 4 * b + 4]
+    return frame, room, [st.obj_labels[h] for h in hands if h >= 0]
+
+
 def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
-    n_agents = len(ep["agent_room"])
-    partners = [b for b in range(n_agents) if b != a]
-    team = " and ".join(_name(b) for b in partners) or "nobody"
+    st, rec = ep["static"], ep.record(a)
+    rooms = st.room_labels
+    here, frame, msg_count, _, _, _, _, _, _, delivered, _ = rec[:STATUS]
+    status, found = rec[STATUS:FOUND], rec[FOUND:HIST]
+    partners = [b for b in range(ep.n_agents) if b != a]
+    team = " and ".join([_name(b) for b in partners]) or "nobody"
     lines = [
         f"I am {_name(a)}. My teammate{'s' if len(partners) > 1 else ''} {team} and I work together. "
-        f"Goal: {goal_text(ep)} The bed <bed> ({ep['bed_id']}) is in {room_label(ep, ep['bed_room'])}.",
+        f"Goal: {st.goal} The bed <bed> ({st.bed_id}) is in {rooms[st.bed_room]}.",
         "",
         "Progress:",
+        f"{frame} of {params.max_frames} frames have passed. "
+        + (f"We have delivered {delivered.bit_count()} of {T.NUM_TARGETS}: {', '.join(_labels(st, delivered))}."
+           if delivered else "As far as I know nothing has been delivered yet."),
     ]
-    delivered = _delivered(ep, a)
-    lines.append(f"{ep['frame']} of {params.max_frames} frames have passed. "
-                 + (f"We have delivered {len(delivered)} of {T.NUM_TARGETS}: {', '.join(delivered)}."
-                    if delivered else "As far as I know nothing has been delivered yet."))
-    held = _held(ep, a)
     hand_text = []
-    for side, item in zip(("left", "right"), held):
+    for side, item in zip(("left", "right"), _held(st, rec)):
         if item is None:
             hand_text.append(f"nothing in my {side} hand")
         else:
@@ -132,70 +175,55 @@ def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
             extra = f" with {', '.join(inside)} in it" if inside else (" (empty)" if "container" in label else "")
             hand_text.append(f"{label}{extra} in my {side} hand")
     lines.append("I hold " + " and ".join(hand_text) + ".")
-    here = ep["agent_room"][a]
-    status = ep["room_status"][a]
-    found_at = _found_by_room(ep, a)
-    found = found_at.get(here, [])
-    lines.append(f"I am in {room_label(ep, here)}, which I have {_STATUS_FULL[status[here]]}; "
-                 + (f"here I found {', '.join(found)}." if found else "I found nothing to take here."))
+    lines.append(f"I am in {rooms[here]}, which I have {_STATUS_FULL[status[here]]}; "
+                 + (f"here I found {', '.join(_labels(st, found[here]))}." if found[here]
+                    else "I found nothing to take here."))
     for b in partners:
-        seen = ep["seen_agent_frame"][a][b]
+        seen, room, items = _seen(st, rec, b)
         if seen < 0:
             lines.append(f"I have not seen {_name(b)} yet.")
         else:
-            items = [object_label(ep, h) for h in ep["seen_agent_hands"][a][b] if h >= 0]
-            what = ", ".join(items) if items else "nothing"
-            lines.append(f"I last saw {_name(b)} in {room_label(ep, ep['seen_agent_room'][a][b])} "
-                         f"at frame {seen}, holding {what}.")
-    for r, valid in enumerate(ep["room_valid"]):
-        if valid and r != here:
-            f = found_at.get(r)
-            lines.append(f"{room_label(ep, r)} is {_STATUS_FULL[status[r]]}"
-                         + (f"; I found {', '.join(f)} there." if f else "."))
+            lines.append(f"I last saw {_name(b)} in {rooms[room]} at frame {seen}, holding "
+                         f"{', '.join(items) if items else 'nothing'}.")
+    for r in st.valid_rooms:
+        if r != here:
+            lines.append(f"{rooms[r]} is {_STATUS_FULL[status[r]]}"
+                         + (f"; I found {', '.join(_labels(st, found[r]))} there." if found[r] else "."))
     lines += ["", "Dialogue history:"]
-    talk = dialogue(ep, a, params)
+    talk = dialogue(ep, a, params) if msg_count else []
     lines += [f'{_name(s)} (frame {f}): "{t}"' for s, f, t in talk] or ["(none)"]
     lines += ["", "Previous actions:"]
-    acts = previous_actions(ep, a)
-    lines += [f"frame {f}: {t} ({_OUTCOME_FULL[o]})" for f, t, o in acts] or ["(none)"]
-    lines += ["", "Available actions:"] + [o.line() for o in menu]
+    lines += _history_lines(st, rec, "frame {}: {} ({})", _OUTCOME_FULL, T.HISTORY_LEN) or ["(none)"]
+    lines += ["", "Available actions:"]
+    lines += [o.line() for o in menu]
     return "\n".join(lines)
 
 
 def render_compact(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
-    here = ep["agent_room"][a]
-    status = ep["room_status"][a]
-    held = _held(ep, a)
-    hands = []
-    for item in held:
-        if item is None:
-            hands.append("-")
-        else:
-            label, inside = item
-            hands.append(label + (f"[{' '.join(inside)}]" if inside else ""))
-    delivered = _delivered(ep, a)
-    found_at = _found_by_room(ep, a)
+    st, rec = ep["static"], ep.record(a)
+    rooms = st.room_labels
+    here, frame, msg_count, _, _, _, _, _, _, delivered, _ = rec[:STATUS]
+    status, found = rec[STATUS:FOUND], rec[FOUND:HIST]
+    hands = ["-" if item is None else item[0] + (f"[{' '.join(item[1])}]" if item[1] else "")
+             for item in _held(st, rec)]
     lines = [
-        f"goal: {goal_text(ep)} bed: {room_label(ep, ep['bed_room'])}",
-        f"me: {_name(a)} | frame {ep['frame']}/{params.max_frames} | delivered {len(delivered)}/{T.NUM_TARGETS}",
+        f"goal: {st.goal} bed: {rooms[st.bed_room]}",
+        f"me: {_name(a)} | frame {frame}/{params.max_frames} | delivered {delivered.bit_count()}/{T.NUM_TARGETS}",
         f"hold: {' | '.join(hands)}",
-        f"here: {room_label(ep, here)} {_STATUS_COMPACT[status[here]]}: {' '.join(found_at.get(here, [])) or '-'}",
+        f"here: {rooms[here]} {_STATUS_COMPACT[status[here]]}: {' '.join(_labels(st, found[here])) or '-'}",
     ]
-    for b in range(len(ep["agent_room"])):
+    for b in range(ep.n_agents):
         if b != a:
-            seen = ep["seen_agent_frame"][a][b]
+            seen, room, items = _seen(st, rec, b)
             if seen < 0:
                 lines.append(f"{_name(b)}: unseen")
             else:
-                items = " ".join(object_label(ep, h) for h in ep["seen_agent_hands"][a][b] if h >= 0) or "-"
-                lines.append(f"{_name(b)}: {room_label(ep, ep['seen_agent_room'][a][b])} f{seen} hold {items}")
-    rooms = [f"{room_label(ep, r)} {_STATUS_COMPACT[status[r]]}: {' '.join(found_at.get(r, [])) or '-'}"
-             for r, valid in enumerate(ep["room_valid"]) if valid and r != here]
-    lines.append("rooms: " + "; ".join(rooms))
-    talk = dialogue(ep, a, params, last=4)
-    lines.append("msgs: " + (" | ".join(f"{_name(s)}@{f}: {t}" for s, f, t in talk) or "-"))
-    acts = previous_actions(ep, a)[-5:]
-    lines.append("acts: " + ("; ".join(f"f{f} {t} ({_OUTCOME_SHORT[o]})" for f, t, o in acts) or "-"))
+                lines.append(f"{_name(b)}: {rooms[room]} f{seen} hold {' '.join(items) or '-'}")
+    lines.append("rooms: " + "; ".join([f"{rooms[r]} {_STATUS_COMPACT[status[r]]}: {' '.join(_labels(st, found[r])) or '-'}"
+                                        for r in st.valid_rooms if r != here]))
+    talk = dialogue(ep, a, params, last=4) if msg_count else []
+    lines.append("msgs: " + (" | ".join([f"{_name(s)}@{f}: {t}" for s, f, t in talk]) or "-"))
+    lines.append("acts: " + ("; ".join(_history_lines(st, rec, "f{} {} ({})", _OUTCOME_SHORT, 5)) or "-"))
     lines.append("options:")
     lines += [o.line() for o in menu]
     return "\n".join(lines)
