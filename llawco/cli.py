@@ -23,12 +23,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("command", choices=("run", "ablate") + STAGES)
     p.add_argument("--config", required=True)
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # KEY=VALUE may follow --config
     try:
         cfg = load_pipeline_config(args.config, args.overrides)
         if args.command == "ablate":
             from llawco.ablate import ablate_config, run as ablate
 
+            ablate_config(cfg)  # a bad ablate section fails before hours of work
             run(cfg)  # the Full chain first (cached: skipped when done)
             results = ablate(cfg)
             print(results["table"])

@@ -180,6 +180,10 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
                          "observation": d["prompt"], "messages": [{"role": "system", "content": system},
                                       {"role": "user", "content": planner.user_prompt(d["prompt"], a)},
                                       {"role": "assistant", "content": f"Thought: {thought}\nAction: {answer}"}]})
+    if not rows:
+        raise ValueError(f"reflect: no SFT examples from {len(keep)} retained episodes of {traces} (none was "
+                         f"aligned with the laws, or none had prompts): lower tau, raise the rules analyst's "
+                         f"max_break_rate, or set filter: false")
     _write_jsonl(out, rows)
     return {"examples": len(rows), "dropped": dropped, "regenerated": regenerated, "unlisted": unlisted}
 

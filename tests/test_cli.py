@@ -27,3 +27,13 @@ def test_show_and_ids(capsys):
     assert cli.main(["show", ids[0]]) == 0
     text = capsys.readouterr().out
     assert "<Bedroom>" in text and "=" in text
+
+
+def test_llawco_cli_takes_overrides_after_the_config(capsys):
+    """Regression: `llawco laws --config X k=3` was refused by argparse (overrides after an option)."""
+    from llawco.cli import main
+
+    assert main(["laws", "--config", "configs/llawco/cpu_demo.yaml", "k=0"]) == 2
+    assert "k must be a positive integer, got 0" in capsys.readouterr().err
+    assert main(["ablate", "--config", "configs/llawco/cpu_demo.yaml", "ablate.variants=[w/o all]"]) == 2
+    assert "ablate.variants: unknown ['w/o all']" in capsys.readouterr().err

@@ -412,3 +412,15 @@ def test_cached_stages_ignore_run_metadata_of_a_trace_folder(tmp_path):
     assert not stages.cached_stage(out, [str(traces)], {"k": 5}, build)
     (traces / "traces-00001.jsonl").write_text('{"episode_id": "b"}\n')
     assert stages.cached_stage(out, [str(traces)], {"k": 5}, build) and len(built) == 2
+
+
+def test_reflect_with_nothing_retained_is_a_clear_error(tmp_path, traces):
+    from llawco.traces import load_records
+
+    save_laws(str(tmp_path / "laws.yaml"), LAWS)
+    rows = [{"episode_id": r["episode_id"], "aligned": False, "reason": "breaks"} for r in load_records(traces)]
+    stages._write_jsonl(str(tmp_path / "kept.jsonl"), rows)
+    with pytest.raises(ValueError, match="no SFT examples from 0 retained episodes.*max_break_rate"):
+        stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), str(tmp_path / "sft.jsonl"),
+                       RulesAnalyst())
+    assert not (tmp_path / "sft.jsonl").exists()  # no half artifact that a later run would take as done
