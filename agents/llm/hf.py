@@ -113,7 +113,7 @@ class HFBackend:
         its own seeded generator) until it writes the marker (`answer_after`), ends, or runs out of tokens;
         then the marker is fed if it was not written; then the answer is decoded greedily through the
         prefix tree of the row's allowed answers. No second pass over the prompt."""
-        n, pad, eos = len(prompts), self.tokenizer.pad_token_id, self.tokenizer.eos_token_id
+        n, pad = len(prompts), self.tokenizer.pad_token_id
         ids, mask = self._padded(prompts)
         gens = [torch.Generator(device="cpu").manual_seed(int(r.seed) if r.seed is not None else 0) for r in requests]
         phase = ["think"] * n  # think -> force (feed the marker) -> choose -> done
@@ -162,11 +162,8 @@ class HFBackend:
                         phase[row] = "choose"
                     continue
                 if phase[row] == "choose":
-                    opts, nxt = options[row], {}
-                    for j in alive[row]:  # an answer that ends here competes through the end token
-                        nxt.setdefault(opts[j][depth[row]] if depth[row] < len(opts[j]) else eos, []).append(j)
-                    best = max(nxt, key=lambda t: (float(logits[row, t]), -min(nxt[t])))
-                    alive[row], depth[row] = nxt[best], depth[row] + 1
+                    best, alive[row] = self._tree_step(options[row], alive[row], depth[row], logits[row])
+                    depth[row] += 1
                     feed.append(best)
                     continue
                 feed.append(pad)
@@ -274,6 +271,17 @@ class HFBackend:
         return [self.tokenizer(space + a, add_special_tokens=False)["input_ids"] or [self.tokenizer.eos_token_id]
                 for a in answers]
 
+    def _tree_step(self, options: list[list[int]], alive: list[int], depth: int, logits) -> tuple[int, list[int]]:
+        """One greedy step through the prefix tree of the answers still `alive`: the best next token among
+        those that continue one of them (an answer that ends here competes through the end token; ties go
+        to the earlier answer), and the answers that agree with it."""
+        eos = self.tokenizer.eos_token_id
+        nxt: dict[int, list[int]] = {}
+        for j in alive:
+            nxt.setdefault(options[j][depth] if depth < len(options[j]) else eos, []).append(j)
+        best = max(nxt, key=lambda t: (float(logits[t]), -min(nxt[t])))
+        return best, nxt[best]
+
     @torch.no_grad()
     def _choose_greedy(self, prompts: list[list[int]], allowed: list[Sequence[str]],
                        spaces: list[str]) -> list[tuple[str, int]]:
@@ -298,15 +306,8 @@ class HFBackend:
                 logits = out.logits[:, -1, :].float()
                 next_tokens = []
                 for r in range(len(chunk)):
-                    opts, cands = options[r], alive[r]
-                    if len(cands) > 1:
-                        # An answer that ends here competes through the end-of-sequence token.
-                        nxt = {}
-                        for j in cands:
-                            tok = opts[j][depth] if depth < len(opts[j]) else self.tokenizer.eos_token_id
-                            nxt.setdefault(tok, []).append(j)
-                        best = max(nxt, key=lambda t: (float(logits[r, t]), -min(nxt[t])))
-                        alive[r] = nxt[best]
+                    if len(alive[r]) > 1:
+                        best, alive[r] = self._tree_step(options[r], alive[r], depth, logits[r])
                         next_tokens.append(best)
                     else:
                         next_tokens.append(self.tokenizer.pad_token_id)
