@@ -206,29 +206,25 @@ def studies(cfg: dict, configs: dict[str, tuple[str, dict]], queries: int, backe
 def _intervention(cfg: dict, queries: int, backends=None) -> dict:
     """Replace Full's most cited law by the first manual law and count the actions chosen in the first
     state of the first test episode, over `queries` sampled queries under each law set."""
-    import jax
-
     from agents.config import build_backends
     from agents.llm.base import Sampling
     from jaxworld import episodes
     from jaxworld import types as T
-    from jaxworld.gym_env import compiled
-    from jaxworld.text.host import HostBatch
     from jaxworld.text.menu import build_menu
     from jaxworld.text.render import render
     from llawco import studies as S
     from llawco.inference import LLawCoPlanner
     from llawco.laws import load_laws
+    from llawco.traces import host_episode
 
     p = pipeline.paths(cfg)
     tuned = pipeline.sft_dir(cfg) if cfg["sft"] else None
-    eval_cfg = pipeline.eval_config(cfg, os.path.join(p["backbone"], "model") if cfg.get("backbone") else None, tuned)
+    eval_cfg = pipeline.eval_config(cfg, pipeline.backbone_model(cfg), tuned)
     seat = next(s for s in eval_cfg["agents"] if s["planner"] == "llawco")
     backend = (backends or build_backends({seat["backend"]: eval_cfg["backends"][seat["backend"]]}))[seat["backend"]]
     eid = episodes.split_ids(eval_cfg["split"], 1, eval_cfg.get("start", 0))[0]
-    spec = jax.tree.map(lambda x: x[0], episodes.specs([eid]))
     params = T.Params()
-    ep = HostBatch(compiled(params)["reset"](spec), params, batched=False).episode(0)
+    ep = host_episode(eid)
     menu = build_menu(ep, 0, allow_message=False)
     observation = render(ep, 0, params, menu, eval_cfg["style"])
     laws = load_laws(p["laws"])

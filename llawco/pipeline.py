@@ -103,6 +103,11 @@ def paths(cfg: dict) -> dict[str, str]:
     return out
 
 
+def backbone_model(cfg: dict) -> str | None:
+    """The folder of the backbone model this config builds (None without a backbone)."""
+    return os.path.join(paths(cfg)["backbone"], "model") if cfg.get("backbone") else None
+
+
 def _sft_settings(cfg: dict) -> dict:
     return {**cfg["sft"], "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
 
@@ -163,13 +168,12 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     if "collect" in wanted or not os.path.isdir(traces):
         traces = collect(cfg, backends)
     report["traces"] = traces
-    model = None
+    model = backbone_model(cfg)
     if cfg["backbone"]:
         from llawco import backbone
 
         bb = cfg["backbone"]
         bb_traces = bb["traces"] or traces
-        model = os.path.join(p["backbone"], "model")
         if "backbone" in wanted:
             ran = stages.cached_stage(model, [bb_traces], {k: v for k, v in bb.items() if k not in ("eval", "dir")},
                                       lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir")))

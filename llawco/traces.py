@@ -45,7 +45,8 @@ def split(records: list[dict], tau: float) -> tuple[list[dict], list[dict]]:
 
 
 @functools.lru_cache(maxsize=4096)
-def _host_episode(episode_id: str) -> dict:
+def host_episode(episode_id: str) -> dict:
+    """The host episode of `episode_id` at reset (labels, first menu and observation), cached."""
     spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
     return HostBatch(compiled(T.Params())["reset"](spec), T.Params(), batched=False).episode(0)
 
@@ -60,7 +61,7 @@ def command_text(episode_id: str, command: dict) -> str:
     code = _SKILL_CODE.get(command["skill"])
     if code is None:
         return "an invalid action"
-    return action_text(_host_episode(episode_id), code, command.get("arg0", 0), command.get("arg1", 0))
+    return action_text(host_episode(episode_id), code, command.get("arg0", 0), command.get("arg1", 0))
 
 
 def action_history(rec: dict, agent: int) -> list[str]:

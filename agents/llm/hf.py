@@ -80,12 +80,12 @@ class HFBackend:
                 for i, resp in zip(chunk, self._think_then_choose([prompts[i] for i in chunk], [requests[i] for i in chunk])):
                     out[i] = resp
         scored = [i for i, r in enumerate(requests) if r.allowed is not None and not (one_pass and i in think)]
-        contexts = {}
+        contexts = {}  # (text before the answer, space before it, prompt tokens it follows)
         for i in scored:
             if i in two_pass:
                 # The answer follows the marker after a space, as written in training data ("Action: B").
-                contexts[i] = (self._lead(out[i].text, requests[i].answer_after), " ")
-                contexts[i] = contexts[i] + (self._encode(self.prompt_text(requests[i]) + contexts[i][0]),)
+                lead = self._lead(out[i].text, requests[i].answer_after)
+                contexts[i] = (lead, " ", self._encode(self.prompt_text(requests[i]) + lead))
             else:
                 contexts[i] = ("", "", prompts[i])
         choose = self._choose_greedy if self.allowed_decoding == "greedy" else self._choose
