@@ -85,6 +85,13 @@ def apply_actions(state: T.State, action: T.Action, mask: jax.Array, params: T.P
 
 def frame_step(state: T.State, params: T.Params) -> T.State:
     """Advance one live episode by one frame (a finished one is returned unchanged)."""
+    stepped = _advance(state, params)
+    return jax.tree.map(lambda new, old: jnp.where(state.done, old, new), stepped, state)
+
+
+def _advance(state: T.State, params: T.Params) -> T.State:
+    """frame_step for an episode known to be live. (The guard for finished episodes selects the whole
+    state; a loop that never steps a finished episode does without it.)"""
     reveal = (state.skill == T.Skill.EXPLORE) & (state.busy == 0)
 
     def agent_turn(k, s):
@@ -94,8 +101,7 @@ def frame_step(state: T.State, params: T.Params) -> T.State:
     stepped = observation.observe(stepped, reveal, params)
     frame = stepped.frame + 1
     done = (delivered_targets(stepped) >= T.NUM_TARGETS) | (frame >= params.max_frames)
-    stepped = stepped._replace(frame=frame, done=done)
-    return jax.tree.map(lambda new, old: jnp.where(state.done, old, new), stepped, state)
+    return stepped._replace(frame=frame, done=done)
 
 
 def step(key: jax.Array, state: T.State, action: T.Action, params: T.Params):
@@ -130,10 +136,12 @@ def step_until_decision(state: T.State, action: T.Action, params: T.Params,
     def waiting(s):
         return ~s.done & ~jnp.any(needs_decision(s))
 
+    # The loop stops before a finished episode would step (also under vmap, where the loop keeps the old
+    # value of every episode whose condition is false), so it steps without frame_step's guard.
     if max_frames is None:
-        return jax.lax.while_loop(waiting, lambda s: frame_step(s, params), state)
+        return jax.lax.while_loop(waiting, lambda s: _advance(s, params), state)
     _, state = jax.lax.while_loop(
-        lambda c: (c[0] < max_frames) & waiting(c[1]), lambda c: (c[0] + 1, frame_step(c[1], params)), (0, state)
+        lambda c: (c[0] < max_frames) & waiting(c[1]), lambda c: (c[0] + 1, _advance(c[1], params)), (0, state)
     )
     return state
 

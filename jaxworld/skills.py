@@ -8,6 +8,8 @@ costs that frame.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -19,18 +21,80 @@ from jaxworld.observation import object_locations
 INVALID_SKILL = T.NUM_SKILLS  # internal code for an unknown skill: ends at once with Outcome.INVALID
 
 
-def finish(state: T.State, a, outcome, cost: int | jax.Array = 1) -> T.State:
-    """End agent a's skill with `outcome`; the frame it ends in plus `cost - 1` more are spent."""
+class Effect(NamedTuple):
+    """What one primitive of one agent does, as a few scalars: `apply` writes it into the state.
+
+    A skill branch returns an Effect instead of a new state, so that under `vmap` (where `lax.switch`
+    runs every branch) choosing among the branches selects a dozen scalars rather than the whole state
+    once per branch and condition. A primitive either moves the agent or ends its skill, never both.
+    """
+
+    outcome: jax.Array  # int32: the outcome the skill ends with; -1: it goes on
+    cost: jax.Array  # int32: frames the ending costs (at least one)
+    move: jax.Array  # bool: one step of `navigate` to (pos, room)
+    pos: jax.Array  # int32[2]
+    room: jax.Array  # int32
+    grasp: jax.Array  # int32: object taken into the first free hand (-1: none)
+    put: jax.Array  # int32: held object put into `container` (-1: none)
+    container: jax.Array  # int32
+    drop: jax.Array  # bool: deliver everything the agent carries (at the bed)
+    send: jax.Array  # bool: send the pending message
+
+
+def _effect(outcome=-1, cost=1, move=False, pos=None, room=0, grasp=-1, put=-1, container=-1, drop=False,
+            send=False) -> Effect:
+    i32 = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
+    return Effect(i32(outcome), i32(cost), jnp.asarray(move, bool), jnp.zeros(2, jnp.int32) if pos is None else i32(pos),
+                  i32(room), i32(grasp), i32(put), i32(container), jnp.asarray(drop, bool), jnp.asarray(send, bool))
+
+
+def _end(outcome, cost=1, **kw) -> Effect:
+    return _effect(outcome=outcome, cost=cost, **kw)
+
+
+def _pick(pred, on_true: Effect, on_false: Effect) -> Effect:
+    return jax.tree.map(lambda x, y: jnp.where(pred, x, y), on_true, on_false)
+
+
+def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array, busy=False) -> T.State:
+    """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it;
+    `busy`: the agent waits out a primitive this frame (pass no effect then)."""
+    e = effect
+    agents = jnp.arange(params.num_agents) == a
+    objects = jnp.arange(T.NUM_OBJECTS)
+    ends = e.outcome >= 0
     first = state.frame == state.skill_start[a]
-    invalid = first & jnp.isin(outcome, jnp.asarray([int(o) for o in T.INVALID_OUTCOMES]))
+    invalid = ends & first & jnp.isin(e.outcome, jnp.asarray([int(o) for o in T.INVALID_OUTCOMES]))
     slot = (state.hist_count[a] - 1) % T.HISTORY_LEN
-    return state._replace(
-        skill=state.skill.at[a].set(T.Skill.NONE),
-        outcome=state.outcome.at[a].set(outcome),
-        hist_outcome=state.hist_outcome.at[a, slot].set(outcome),
-        busy=state.busy.at[a].set(jnp.maximum(cost, 1) - 1),
-        invalid_actions=state.invalid_actions.at[a].add(invalid.astype(jnp.int32)),
+    busy = jnp.where(busy, state.busy[a] - 1, jnp.where(
+        ends, jnp.maximum(e.cost, 1) - 1, jnp.where(e.move, params.move_frames - 1, state.busy[a])))
+    taken = objects == e.grasp
+    put = objects == e.put
+    carried = e.drop & (carrier == a)
+    hands = state.hands[a]
+    free_hand = jnp.argmax(hands < 0)
+    hands = jnp.where((e.grasp >= 0) & (jnp.arange(2) == free_hand), e.grasp, hands)
+    hands = jnp.where(((e.put >= 0) & (hands == e.put)) | e.drop, -1, hands)
+    if_a = lambda new, old: jnp.where(agents.reshape((-1,) + (1,) * (old.ndim - 1)), new, old)  # noqa: E731
+    moved = e.move & ~ends
+    state = state._replace(
+        agent_pos=if_a(jnp.where(moved, e.pos, state.agent_pos[a]), state.agent_pos),
+        agent_room=if_a(jnp.where(moved, e.room, state.agent_room[a]), state.agent_room),
+        busy=if_a(busy, state.busy),
+        skill=if_a(jnp.where(ends, T.Skill.NONE, state.skill[a]), state.skill),
+        outcome=if_a(jnp.where(ends, e.outcome, state.outcome[a]), state.outcome),
+        hist_outcome=jnp.where(agents[:, None] & (jnp.arange(T.HISTORY_LEN) == slot) & ends, e.outcome,
+                               state.hist_outcome),
+        invalid_actions=state.invalid_actions + (agents & invalid).astype(jnp.int32),
+        hands=if_a(hands, state.hands),
+        obj_holder=jnp.where(taken, a, jnp.where(put | carried, -1, state.obj_holder)),
+        obj_in=jnp.where(put, e.container, state.obj_in),
+        obj_delivered=state.obj_delivered | carried,
+        obj_pos=jnp.where(carried[:, None], state.bed_pos, state.obj_pos),
+        obj_room=jnp.where(carried, state.bed_room, state.obj_room),
     )
+    sent = messages.push(state, a, params)
+    return jax.tree.map(lambda x, y: jnp.where(e.send, x, y), sent, state)
 
 
 def _toward(pos: jax.Array, goal: jax.Array) -> jax.Array:
@@ -40,11 +104,11 @@ def _toward(pos: jax.Array, goal: jax.Array) -> jax.Array:
     return pos + jnp.stack([dx, dy])
 
 
-def navigate(state: T.State, a, room, cell, params: T.Params):
+def navigate(state: T.State, a, room, cell):
     """One move of agent a toward `cell` in `room` along a shortest path.
 
-    Returns (state, arrived, unreachable). When already there nothing moves and no frame is charged here.
-    Walls hold by construction: an agent changes room only through a door.
+    Returns (effect of the move, arrived, unreachable). When already there nothing moves. Walls hold by
+    construction: an agent changes room only through a door.
     """
     here, my_room = state.agent_pos[a], state.agent_room[a]
     arrived = (my_room == room) & jnp.all(here == cell)
@@ -56,17 +120,7 @@ def navigate(state: T.State, a, room, cell, params: T.Params):
     at_door = jnp.all(here == door)
     new_pos = jnp.where(in_room, _toward(here, cell), jnp.where(at_door, other_side, _toward(here, door)))
     new_room = jnp.where(~in_room & at_door, hop, my_room)
-    move = ~arrived & ~unreachable
-    state = state._replace(
-        agent_pos=state.agent_pos.at[a].set(jnp.where(move, new_pos, here)),
-        agent_room=state.agent_room.at[a].set(jnp.where(move, new_room, my_room)),
-        busy=state.busy.at[a].set(jnp.where(move, params.move_frames - 1, state.busy[a])),
-    )
-    return state, arrived, unreachable
-
-
-def _select(pred, on_true: T.State, on_false: T.State) -> T.State:
-    return jax.tree.map(lambda x, y: jnp.where(pred, x, y), on_true, on_false)
+    return _effect(move=~arrived & ~unreachable, pos=new_pos, room=new_room), arrived, unreachable
 
 
 def _first_of(conditions, outcomes):
@@ -75,34 +129,45 @@ def _first_of(conditions, outcomes):
     return conds.any(), jnp.asarray(outcomes, jnp.int32)[jnp.argmax(conds)]
 
 
-def _skill_none(state, a, params):
-    return state
+class _Context(NamedTuple):
+    """What several branches read, computed once per agent turn."""
+
+    state: T.State
+    pos: jax.Array  # object_locations(state)
+    room: jax.Array
+    carrier: jax.Array
 
 
-def _skill_invalid(state, a, params):
-    return finish(state, a, T.Outcome.INVALID)
+def _skill_none(ctx, a, params):
+    return _effect()
 
 
-def _skill_go_to(state, a, params):
+def _skill_invalid(ctx, a, params):
+    return _end(T.Outcome.INVALID)
+
+
+def _skill_go_to(ctx, a, params):
+    state = ctx.state
     room = state.skill_arg[a, 0]
     bad = (room < 0) | (room >= T.MAX_ROOMS) | ~state.room_valid[jnp.clip(room, 0, T.MAX_ROOMS - 1)]
     room = jnp.clip(room, 0, T.MAX_ROOMS - 1)
     first = state.frame == state.skill_start[a]
     interrupted = ~first & state.new_seen[a]
-    moved, arrived, unreachable = navigate(state, a, room, room_centre(state.room_rect[room]), params)
+    moved, arrived, unreachable = navigate(state, a, room, room_centre(state.room_rect[room]))
     stop, outcome = _first_of(
         [bad, interrupted, unreachable, arrived],
         [T.Outcome.INVALID, T.Outcome.INTERRUPTED, T.Outcome.NOT_REACHABLE, T.Outcome.SUCCESS],
     )
-    return _select(stop, finish(state, a, outcome), moved)
+    return _pick(stop, _end(outcome), moved)
 
 
-def _skill_explore(state, a, params):
+def _skill_explore(ctx, a, params):
     # The room is revealed by `observe` at the end of this frame (see dynamics.frame_step).
-    return finish(state, a, T.Outcome.SUCCESS, params.explore_frames)
+    return _end(T.Outcome.SUCCESS, params.explore_frames)
 
 
-def _grasp(state, a, params, want_container: bool):
+def _grasp(ctx, a, params, want_container: bool):
+    state = ctx.state
     o = state.skill_arg[a, 0]
     out_of_range = (o < 0) | (o >= T.NUM_OBJECTS)
     o = jnp.clip(o, 0, T.NUM_OBJECTS - 1)
@@ -127,35 +192,31 @@ def _grasp(state, a, params, want_container: bool):
             T.Outcome.OBJECT_GONE,
         ],
     )
-    moved, arrived, unreachable = navigate(state, a, state.mem_room[a, o], state.mem_pos[a, o], params)
+    moved, arrived, unreachable = navigate(state, a, state.mem_room[a, o], state.mem_pos[a, o])
     # On arrival the world decides: the object must lie here, free.
-    pos, room, carrier = object_locations(state)
+    carrier = ctx.carrier
     lies_here = (
         (carrier[o] < 0) & (state.obj_in[o] < 0) & ~state.obj_delivered[o]
-        & (room[o] == state.agent_room[a]) & jnp.all(pos[o] == state.agent_pos[a])
+        & (ctx.room[o] == state.agent_room[a]) & jnp.all(ctx.pos[o] == state.agent_pos[a])
     )
-    hand = jnp.argmax(free)
-    grasped = state._replace(
-        hands=state.hands.at[a, hand].set(o),
-        obj_holder=state.obj_holder.at[o].set(a),
-    )
-    grasped = finish(grasped, a, T.Outcome.SUCCESS, params.grasp_frames)
     failed_outcome = jnp.where(carrier[o] >= 0, T.Outcome.PARTNER_HOLDS, T.Outcome.OBJECT_GONE)
-    result = _select(arrived & lies_here, grasped, moved)
-    result = _select(arrived & ~lies_here, finish(state, a, failed_outcome), result)
-    result = _select(unreachable, finish(state, a, T.Outcome.NOT_REACHABLE), result)
-    return _select(stop_early, finish(state, a, early_outcome), result)
+    outcome = jnp.select([stop_early, unreachable, arrived & ~lies_here, arrived & lies_here],
+                         [early_outcome, T.Outcome.NOT_REACHABLE, failed_outcome, T.Outcome.SUCCESS], -1)
+    grasped = arrived & lies_here & ~stop_early & ~unreachable
+    cost = jnp.where(grasped, params.grasp_frames, 1)
+    return _pick(outcome >= 0, _end(outcome, cost, grasp=jnp.where(grasped, o, -1)), moved)
 
 
-def _skill_grasp_target(state, a, params):
-    return _grasp(state, a, params, want_container=False)
+def _skill_grasp_target(ctx, a, params):
+    return _grasp(ctx, a, params, want_container=False)
 
 
-def _skill_grasp_container(state, a, params):
-    return _grasp(state, a, params, want_container=True)
+def _skill_grasp_container(ctx, a, params):
+    return _grasp(ctx, a, params, want_container=True)
 
 
-def _skill_put_in(state, a, params):
+def _skill_put_in(ctx, a, params):
+    state = ctx.state
     o, c = state.skill_arg[a, 0], state.skill_arg[a, 1]
     out_of_range = (o < 0) | (o >= T.NUM_OBJECTS) | (c < 0) | (c >= T.NUM_OBJECTS)
     o, c = jnp.clip(o, 0, T.NUM_OBJECTS - 1), jnp.clip(c, 0, T.NUM_OBJECTS - 1)
@@ -166,42 +227,29 @@ def _skill_put_in(state, a, params):
         [out_of_range, wrong_kind, ~holding, full],
         [T.Outcome.INVALID, T.Outcome.WRONG_KIND, T.Outcome.NOT_HOLDING, T.Outcome.CONTAINER_FULL],
     )
-    put = state._replace(
-        obj_in=state.obj_in.at[o].set(c),
-        obj_holder=state.obj_holder.at[o].set(-1),
-        hands=state.hands.at[a].set(jnp.where(state.hands[a] == o, -1, state.hands[a])),
-    )
-    return _select(stop, finish(state, a, outcome), finish(put, a, T.Outcome.SUCCESS, params.put_frames))
+    return _pick(stop, _end(outcome), _end(T.Outcome.SUCCESS, params.put_frames, put=o, container=c))
 
 
-def _skill_transport(state, a, params):
-    _, _, carrier = object_locations(state)
-    carried = carrier == a
-    moved, arrived, unreachable = navigate(state, a, state.bed_room, state.bed_pos, params)
-    dropped = state._replace(
-        obj_delivered=state.obj_delivered | carried,
-        obj_holder=jnp.where(carried, -1, state.obj_holder),
-        obj_pos=jnp.where(carried[:, None], state.bed_pos, state.obj_pos),
-        obj_room=jnp.where(carried, state.bed_room, state.obj_room),
-        hands=state.hands.at[a].set(-1),
-    )
-    dropped = finish(dropped, a, T.Outcome.SUCCESS, params.drop_frames)
-    result = _select(arrived, dropped, moved)
-    result = _select(unreachable, finish(state, a, T.Outcome.NOT_REACHABLE), result)
-    return _select(~carried.any(), finish(state, a, T.Outcome.NOTHING_TO_TRANSPORT), result)
+def _skill_transport(ctx, a, params):
+    state = ctx.state
+    carries = (ctx.carrier == a).any()
+    moved, arrived, unreachable = navigate(state, a, state.bed_room, state.bed_pos)
+    outcome = jnp.select([~carries, unreachable, arrived],
+                         [T.Outcome.NOTHING_TO_TRANSPORT, T.Outcome.NOT_REACHABLE, T.Outcome.SUCCESS], -1)
+    dropped = carries & ~unreachable & arrived
+    return _pick(outcome >= 0, _end(outcome, jnp.where(dropped, params.drop_frames, 1), drop=dropped), moved)
 
 
-def _skill_send_message(state, a, params):
-    length = state.pending_len[a]
+def _skill_send_message(ctx, a, params):
+    length = ctx.state.pending_len[a]
     cost = params.message_frames + length // params.message_bytes_per_frame
-    sent = finish(messages.push(state, a, params), a, T.Outcome.SUCCESS, cost)
-    return _select(length <= 0, finish(state, a, T.Outcome.INVALID), sent)
+    return _pick(length <= 0, _end(T.Outcome.INVALID), _end(T.Outcome.SUCCESS, cost, send=True))
 
 
-def _skill_wait(state, a, params):
-    frames = state.skill_arg[a, 0]
+def _skill_wait(ctx, a, params):
+    frames = ctx.state.skill_arg[a, 0]
     frames = jnp.where(frames > 0, jnp.minimum(frames, 10_000), params.wait_frames)
-    return finish(state, a, T.Outcome.SUCCESS, frames)
+    return _end(T.Outcome.SUCCESS, frames)
 
 
 _BRANCHES = {
@@ -220,10 +268,12 @@ assert list(_BRANCHES) == list(T.Skill)
 
 def run_skill(state: T.State, a, params: T.Params) -> T.State:
     """One frame of agent a: wait out the current primitive, or execute the next one."""
-    branches = [lambda s, b=b: b(s, a, params) for b in _BRANCHES.values()] + [
-        lambda s: _skill_invalid(s, a, params)
+    branches = [lambda c, b=b: b(c, a, params) for b in _BRANCHES.values()] + [
+        lambda c: _skill_invalid(c, a, params)
     ]
+    ctx = _Context(state, *object_locations(state))
     busy = state.busy[a] > 0
-    acted = jax.lax.switch(jnp.clip(state.skill[a], 0, INVALID_SKILL), branches, state)
+    effect = jax.lax.switch(jnp.clip(state.skill[a], 0, INVALID_SKILL), branches, ctx)
+    acted = apply(state, a, effect, params, ctx.carrier)
     waited = state._replace(busy=state.busy.at[a].add(-1))
-    return _select(busy, waited, acted)
+    return jax.tree.map(lambda x, y: jnp.where(busy, x, y), waited, acted)
