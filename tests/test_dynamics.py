@@ -256,3 +256,53 @@ def test_message_codec_round_trip_and_truncation():
     assert enc.truncated and messages.decode(enc.data, enc.length) == "héllo"
     enc = messages.encode("ok", 8)
     assert not enc.truncated and messages.decode(enc.data, enc.length) == "ok"
+
+
+def _pinned_rollout(specs, keys):
+    """Heuristic, random and scripted commands (messages, empty messages, waits, unknown skills, random
+    put-ins) for 60 bounded decision rounds, then 40 frames of `step`."""
+    from agents.heuristic import heuristic_policy
+
+    params, A = PARAMS, PARAMS.num_agents
+
+    def run(spec, key):
+        s = dynamics.reset(spec, params)
+
+        def body(i, c):
+            s, key = c
+            key, k = jax.random.split(key)
+            pol = jax.lax.cond(i % 3 == 0, lambda s: random_policy(k, s, params),
+                               lambda s: heuristic_policy(None, s, params), s)
+            special = jnp.select([i % 7 == 1, i % 11 == 2, i % 13 == 3, i % 17 == 4, i % 19 == 5],
+                                 [S.SEND_MESSAGE, S.WAIT, 42, S.PUT_IN, S.SEND_MESSAGE], 0)
+            args = jax.random.randint(k, (2, A), -2, 17)
+            msg = jnp.broadcast_to(jnp.arange(params.message_len, dtype=jnp.uint8) + 65, (A, params.message_len))
+            length = jnp.where(i % 19 == 5, 0, 5 + i % 4) * jnp.ones(A, jnp.int32)
+            scripted = T.Action(jnp.full(A, special, jnp.int32), args[0], args[1], msg, length)
+            pol = jax.tree.map(lambda x, y: jnp.where(special > 0, x, y), scripted, pol)
+            return dynamics.step_until_decision(s, pol, params, 40), key
+
+        s, key = jax.lax.fori_loop(0, 60, body, (s, key))
+        return jax.lax.fori_loop(
+            0, 40, lambda i, s: dynamics.step(None, s, heuristic_policy(None, s, params), params)[0], s)
+
+    return jax.jit(jax.vmap(run))(specs, keys)
+
+
+def test_dynamics_match_the_pinned_world(test_ids):
+    """The world's behaviour is pinned: a change to reset, skills, observation or messages that alters any
+    state bit must bump types.WORLD_VERSION and this digest together (optimisations must leave it as is)."""
+    import hashlib
+
+    specs = episodes.specs(test_ids[:8])
+    final = _pinned_rollout(specs, jax.random.split(jax.random.PRNGKey(0), 8))
+    digest = hashlib.sha256()
+    for name, leaf in zip(T.State._fields, jax.device_get(final)):
+        for x in jax.tree.leaves(leaf):
+            digest.update(name.encode() + np.ascontiguousarray(x).astype(np.int64).tobytes())
+    assert int(np.sum(final.msg_count)) > 0 and int(np.sum(final.invalid_actions)) > 0  # all paths ran
+    assert T.WORLD_VERSION == 0
+    assert digest.hexdigest() == PINNED_WORLD_DIGEST
+
+
+PINNED_WORLD_DIGEST = "c7d22d749ee9927c67eaa9ad895d5deb0235499ea66651225cdae334aebd8493"
