@@ -96,8 +96,8 @@ class Harness:
         names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
                       else "heuristic" for i in range(A))
         self.lanes = lanes
-        (self._reset, self._step, self._jax_actions, self._outcomes,
-         self._batch_metrics) = _compiled(self.params, names, cfg["round_frames"])
+        (self._reset, self._step, self._jax_actions, self._outcomes, self._batch_metrics,
+         self._refill) = _compiled(self.params, names, cfg["round_frames"])
 
     def _seat_sampling(self, seat: Seat) -> Sampling:
         over = seat.options.pop("sampling", None) if seat.options else None
@@ -201,10 +201,15 @@ class Harness:
         if queue and free:
             take = free[: len(queue)]
             new_ids = [queue.popleft() for _ in take]
-            # Reset a full lane (padded with repeats) so that the compiled reset is reused.
-            fresh = self._reset(episodes.specs(new_ids + [new_ids[-1]] * (lane.size - len(new_ids))))
-            rows = jnp.asarray(take)
-            lane.state = jax.tree.map(lambda s, f: s.at[rows].set(f[: len(take)]), lane.state, fresh)
+            # Reset a full lane with the new episodes in their rows (other rows repeat their current one),
+            # then take those rows: fixed shapes, so the compiled reset and refill serve every round
+            # (slicing and scattering `len(take)` rows compiled anew for every new count).
+            ids = list(lane.slots)
+            for e, eid in zip(take, new_ids):
+                ids[e] = eid
+            rows = np.zeros(lane.size, bool)
+            rows[take] = True
+            lane.state = self._refill(lane.state, self._reset(episodes.specs(ids)), rows)
             for e, eid in zip(take, new_ids):
                 lane.slots[e], traces[e], live[e] = eid, self._new_trace(eid), True
         if not live.any():
@@ -555,13 +560,20 @@ def _compiled(params: T.Params, jax_team: tuple[str, ...], round_frames: int | N
     def outcomes(s):  # what decides whether an episode is over, and how
         return s.done, s.invalid_actions.sum(1), (s.obj_delivered & ~s.obj_is_container).sum(1)
 
-    return (
-        jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
-        jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params, round_frames))),
-        jax.jit(jax.vmap(lambda s: policy(None, s, params))),
-        jax.jit(outcomes),
-        jax.jit(jax.vmap(dynamics.metrics)),
-    )
+    def refill(state, fresh, rows):  # rows: bool[B]
+        return jax.tree.map(lambda s, f: jnp.where(rows.reshape((-1,) + (1,) * (s.ndim - 1)), f, s), state, fresh)
+
+    def reset(spec):
+        return dynamics.reset(spec, params)
+
+    def decision_step(s, a):
+        return dynamics.step_until_decision(s, a, params, round_frames)
+
+    def jax_seats(s):
+        return policy(None, s, params)
+
+    return (jax.jit(jax.vmap(reset)), jax.jit(jax.vmap(decision_step)), jax.jit(jax.vmap(jax_seats)),
+            jax.jit(outcomes), jax.jit(jax.vmap(dynamics.metrics)), jax.jit(refill))
 
 
 def dynamics_params(cfg: dict) -> T.Params:

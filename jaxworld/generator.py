@@ -266,7 +266,7 @@ def generate(spec: T.EpisodeSpec, params: T.Params) -> T.State:
         skill_arg=jnp.zeros((A, 2), i32),
         skill_start=jnp.zeros(A, i32),
         busy=jnp.zeros(A, i32),
-        outcome=jnp.full(A, T.Outcome.SUCCESS, i32),
+        outcome=jnp.full(A, int(T.Outcome.SUCCESS), i32),  # int(): an enum fill value makes a weak type
         new_seen=jnp.zeros(A, bool),
         pending_msg=jnp.zeros((A, L), jnp.uint8),
         pending_len=jnp.zeros(A, i32),

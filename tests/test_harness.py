@@ -298,3 +298,17 @@ def test_parse_answer_equals_the_parser():
     for menu in menus:
         for answer in answers + [o.letter for o in menu]:
             assert parse_answer(menu, answer) == P.parse(menu, answer), (menu, answer)
+
+
+def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog):
+    """Episodes beyond the batch refill the slots of finished ones with fixed shapes: a run compiles each of
+    its functions once, however many episodes finish together (slicing that many rows compiled anew for
+    every new count, tens of times in a long collection)."""
+    import jax
+
+    cfg = config(tmp_path, "react", episodes=12, batch_size=5)  # a batch size no other test compiles
+    with caplog.at_level("WARNING"), jax.log_compiles(True):
+        results = Harness(cfg, {"m": ScriptedBackend(smart)}).run(progress=False)
+    assert sum(results["statuses"].values()) == 12
+    compiled = re.findall(r"Compiling (\S+) with global shapes", caplog.text)
+    assert "jit(refill)" in compiled and len(compiled) == len(set(compiled)), compiled
