@@ -268,9 +268,8 @@ class Harness:
                 "tokens": 0, "parse_failures": 0}
 
     def _decide(self, host: HostBatch, deciding: np.ndarray, traces: list[dict],
-                commands: dict[tuple[int, int], Command], truth: "_Truth | None" = None) -> int:
+                commands: dict[tuple[int, int], Command], truth: "_Truth") -> int:
         """Fill `commands` for the deciding LLM seats of every episode; returns tokens used."""
-        truth = truth or _Truth(host)
         pairs = [(int(e), int(a)) for e, a in zip(*deciding.nonzero()) if self.seat_of(int(a)) in self.planners]
         if not pairs:
             return 0
@@ -318,7 +317,7 @@ class Harness:
                 if "command" in c:
                     continue
                 thought, action_text = split_thought(c["answer"])
-                result = parse_answer(c["menu"], action_text)
+                result = P.parse(c["menu"], action_text)
                 c["thought"], c["status"] = thought, result.status.value
                 if result.ok:
                     c["command"] = result.command
@@ -359,9 +358,8 @@ class Harness:
         return tokens
 
     def _record_jax(self, host: HostBatch, deciding: np.ndarray, jax_act, traces: list[dict],
-                    truth: "_Truth | None" = None) -> None:
+                    truth: "_Truth") -> None:
         """Trace the decisions of JAX seats too, so that both agents' action histories are complete."""
-        truth = truth or _Truth(host)
         for e, a in zip(*deciding.nonzero()):
             e, a = int(e), int(a)
             if self.seat_of(a) not in self.jax_seats:
@@ -452,50 +450,6 @@ class Harness:
         return results
 
 
-_SHORT_TEXTS: dict[str, bool] = {}
-
-
-def _may_read_as_letter(text: str) -> bool:
-    """Whether an option's text, or its line `X. text`, could normalise (as jaxworld.text.parse does)
-    to one or two characters, and so match a bare letter answer exactly. Memoised: menus repeat texts.
-
-    A line `X. text` keeps `X.` and every character of the text between the first and the last one that
-    is neither white space nor a dot; so it is at least 3 characters long when the text has such a one.
-    """
-    hit = _SHORT_TEXTS.get(text)
-    if hit is None:
-        if len(_SHORT_TEXTS) >= 1 << 16:
-            _SHORT_TEXTS.clear()
-        hit = len(P._norm(text)) <= 2 or not text.replace(".", "").strip()
-        _SHORT_TEXTS[text] = hit
-    return hit
-
-
-def parse_answer(menu: list, answer: str) -> P.ParseResult:
-    """`jaxworld.text.parse.parse`, with a fast path for the commonest answer, a bare option letter of
-    the menu (`B`): the same result, without normalising every option text on each call.
-
-    Why it is the same: such an answer is its own clean form, and its normal form is itself lower-cased;
-    it cannot hold a message, nor an `option`/`action` word; so parse returns the option of that letter
-    (rule 2) unless rule 1 finds an option whose text or line normalises to the answer, which needs a
-    text that `_may_read_as_letter` (then parse itself decides).
-    """
-    if 0 < len(answer) <= 2 and answer.isascii() and answer.isalpha() and answer.isupper():
-        hit = None
-        for o in menu:
-            if o.letter == answer:
-                hit = o
-            if not o.open_message and _may_read_as_letter(o.text):
-                hit = None
-                break
-        else:
-            if hit is not None:
-                if hit.open_message:
-                    return P.ParseResult(P.ParseStatus.EMPTY_MESSAGE, hit, None, "letter")
-                return P.ParseResult(P.ParseStatus.OK, hit, hit.command, "letter")
-    return P.parse(menu, answer)
-
-
 _SKILL_NAMES = {int(k): k.name.lower() for k in T.Skill}
 _OUTCOME_NAMES = {int(k): k.name.lower() for k in T.Outcome}
 
@@ -516,7 +470,10 @@ class _Lane:
 
 
 class _Truth:
-    """truth_at for every agent of a host batch at once (numpy over the batch, then Python lists)."""
+    """What the simulator knows at each decision of a host batch (`truth(e, a)`): the agent's room, how many
+    targets it carries (container contents included), how many are delivered, and how many rooms it has
+    fully explored; plus each episode's frame and each agent's last outcome. Numpy over the batch, then
+    Python lists."""
 
     def __init__(self, host: HostBatch):
         a = host.arrays
@@ -537,19 +494,6 @@ class _Truth:
     def __call__(self, e: int, a: int) -> dict:
         return {"room": self.room[e][a], "carrying": self.carrying[e][a], "delivered": self.delivered[e],
                 "explored": self.explored[e][a]}
-
-
-def truth_at(host: HostBatch, e: int, a: int) -> dict:
-    """What the simulator knows at a decision: the agent's room, how many targets it carries (container
-    contents included), how many are delivered, and how many rooms it has fully explored."""
-    ep = host.episode(e)
-    is_cont, inside = ep["obj_is_container"], ep["obj_in"]
-    carrying = 0
-    for h in ep["hands"][a]:
-        if h >= 0:
-            carrying += inside.count(h) if is_cont[h] else 1
-    return {"room": ep["agent_room"][a], "carrying": carrying, "delivered": int(host.delivered()[e]),
-            "explored": ep["room_status"][a].count(int(T.RoomStatus.ALL))}
 
 
 @functools.lru_cache(maxsize=16)

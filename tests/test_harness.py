@@ -277,29 +277,6 @@ def test_lanes_give_the_same_traces(tmp_path):
     assert records(3) == one  # unequal lanes: the last has an idle row
 
 
-def test_parse_answer_equals_the_parser():
-    """The harness's fast path for bare letters answers exactly as jaxworld.text.parse.parse."""
-    from agents.harness import parse_answer
-    from jaxworld import types as T
-    from jaxworld.text import parse as P
-    from jaxworld.text.menu import Command, Option, letters
-
-    texts = ["go to <Kitchen> (2000)", "explore current room <Office> (4000)", "wait", "a", " B. ", "b.",
-             "c ..", ". . .", "  ", "", "send a message: hi", "AB", "transport objects I'm holding to the bed"]
-    answers = ["A", "B", "C", "D", "Z", "AA", "AB", "a", "b", "", " A", "A.", "ZZ", "É", "A\n"]
-    menus = []
-    for start in range(len(texts)):
-        chosen = texts[start:] + texts[:start]
-        for n in (1, 3, len(texts)):
-            opts = [Option(letter, t, Command(T.Skill.GO_TO, i)) for i, (letter, t) in enumerate(zip(letters(n), chosen))]
-            menus.append(opts)
-            menus.append(opts + [Option(letters(n + 1)[-1], "send a message: <your message>",
-                                        Command(T.Skill.SEND_MESSAGE), (), True)])
-    for menu in menus:
-        for answer in answers + [o.letter for o in menu]:
-            assert parse_answer(menu, answer) == P.parse(menu, answer), (menu, answer)
-
-
 def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog):
     """Episodes beyond the batch refill the slots of finished ones with fixed shapes: a run compiles each of
     its functions once, however many episodes finish together (slicing that many rows compiled anew for

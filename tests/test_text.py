@@ -240,3 +240,23 @@ def test_shared_bit_memo_stays_bounded():
         assert BITS[mask] == _bits(mask) or mask % 997
     assert len(BITS) <= BITS.MAX
     assert BITS[0b1011] == (0, 1, 3)
+
+
+def test_bare_letter_fast_path_equals_the_rules():
+    """parse's fast path for bare letters answers exactly as the full rules."""
+    from jaxworld.text.menu import Command, Option, letters
+
+    texts = ["go to <Kitchen> (2000)", "explore current room <Office> (4000)", "wait", "a", " B. ", "b.",
+             "c ..", ". . .", "  ", "", "send a message: hi", "AB", "transport objects I'm holding to the bed"]
+    answers = ["A", "B", "C", "D", "Z", "AA", "AB", "a", "b", "", " A", "A.", "ZZ", "É", "A\n"]
+    menus = []
+    for start in range(len(texts)):
+        chosen = texts[start:] + texts[:start]
+        for n in (1, 3, len(texts)):
+            opts = [Option(letter, t, Command(T.Skill.GO_TO, i)) for i, (letter, t) in enumerate(zip(letters(n), chosen))]
+            menus.append(opts)
+            menus.append(opts + [Option(letters(n + 1)[-1], "send a message: <your message>",
+                                        Command(T.Skill.SEND_MESSAGE), (), True)])
+    for menu in menus:
+        for answer in answers + [o.letter for o in menu]:
+            assert P.parse(menu, answer) == P._by_rules(menu, answer), (menu, answer)

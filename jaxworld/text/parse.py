@@ -72,8 +72,58 @@ def _message(option: Option, body: str) -> ParseResult:
     return _ok(option, "message", body)
 
 
+_SHORT_TEXTS: dict[str, bool] = {}
+
+
+def _may_read_as_letter(text: str) -> bool:
+    """Whether an option's text, or its line `X. text`, could normalise (`_norm`) to one or two
+    characters, and so match a bare letter answer exactly. Memoised: menus repeat texts.
+
+    A line `X. text` keeps `X.` and every character of the text between the first and the last one that
+    is neither white space nor a dot; so it is at least 3 characters long when the text has such a one.
+    """
+    hit = _SHORT_TEXTS.get(text)
+    if hit is None:
+        if len(_SHORT_TEXTS) >= 1 << 16:
+            _SHORT_TEXTS.clear()
+        hit = len(_norm(text)) <= 2 or not text.replace(".", "").strip()
+        _SHORT_TEXTS[text] = hit
+    return hit
+
+
+def _bare_letter(menu: list[Option], answer: str) -> ParseResult | None:
+    """The result of the rules for the commonest answer, a bare option letter of the menu (`B`), without
+    normalising every option text on each call; None when the rules themselves must decide.
+
+    Why it is the same: such an answer is its own clean form, and its normal form is itself lower-cased;
+    it cannot hold a message, nor an `option`/`action` word; so the rules give the option of that letter
+    (rule 2) unless rule 1 finds an option whose text or line normalises to the answer, which needs a
+    text that `_may_read_as_letter` (then the rules decide).
+    """
+    if 0 < len(answer) <= 2 and answer.isascii() and answer.isalpha() and answer.isupper():
+        hit = None
+        for o in menu:
+            if o.letter == answer:
+                hit = o
+            if not o.open_message and _may_read_as_letter(o.text):
+                hit = None
+                break
+        else:
+            if hit is not None:
+                if hit.open_message:
+                    return ParseResult(ParseStatus.EMPTY_MESSAGE, hit, None, "letter")
+                return ParseResult(ParseStatus.OK, hit, hit.command, "letter")
+    return None
+
+
 def parse(menu: list[Option], answer: str) -> ParseResult:
     """The option an answer chooses, or a named failure. Never raises on any string."""
+    fast = _bare_letter(menu, answer)
+    return fast if fast is not None else _by_rules(menu, answer)
+
+
+def _by_rules(menu: list[Option], answer: str) -> ParseResult:
+    """parse, by the rules of the module docstring, in order."""
     text = clean(answer)
     if not text.strip():
         return ParseResult(ParseStatus.EMPTY)
