@@ -52,15 +52,23 @@ def with_oracle_seats(params: T.Params, agents: tuple[str, ...]) -> T.Params:
     return params.replace(omniscient=seats)
 
 
+# Frames per decision round of run_episode. Under vmap a round lasts as long as its slowest episode, so a
+# bound keeps one long skill from holding the batch; results do not depend on it (24-32 ran fastest).
+ROUND_FRAMES = 32
+
+
 def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
-    """One episode to its end: frame by frame, deciding agents get the policy's action."""
+    """One episode to its end: deciding agents get the policy's action, in bounded decision rounds.
+
+    Frame for frame the same as applying the policy's action to the deciding agents before every frame
+    (the policy is a function of the state; agents that do not decide ignore it), but the policy runs
+    once per round and quiet frames are jumped over (dynamics.step_until_decision).
+    """
     state = dynamics.reset(spec, params)
     key = jax.random.key(0)
 
     def body(s):
-        act = policy(key, s, params)
-        s = dynamics.apply_actions(s, act, dynamics.needs_decision(s), params)
-        return dynamics.frame_step(s, params)
+        return dynamics.step_until_decision(s, policy(key, s, params), params, ROUND_FRAMES)
 
     return jax.lax.while_loop(lambda s: ~s.done, body, state)
 

@@ -139,11 +139,33 @@ def step_until_decision(state: T.State, action: T.Action, params: T.Params,
     # The loop stops before a finished episode would step (also under vmap, where the loop keeps the old
     # value of every episode whose condition is false), so it steps without frame_step's guard.
     if max_frames is None:
-        return jax.lax.while_loop(waiting, lambda s: _advance(s, params), state)
-    _, state = jax.lax.while_loop(
-        lambda c: (c[0] < max_frames) & waiting(c[1]), lambda c: (c[0] + 1, _advance(c[1], params)), (0, state)
-    )
-    return state
+        return jax.lax.while_loop(waiting, lambda s: _advance(_skip_quiet(s, params.max_frames, params), params),
+                                  state)
+
+    def body(c):
+        taken, s = c
+        skipped = _skip_quiet(s, max_frames - 1 - taken, params)
+        return taken + 1 + (skipped.frame - s.frame), _advance(skipped, params)
+
+    return jax.lax.while_loop(lambda c: (c[0] < max_frames) & waiting(c[1]), body, (0, state))[1]
+
+
+def _skip_quiet(state: T.State, limit, params: T.Params) -> T.State:
+    """Jump over the frames ahead in which every agent only waits out its primitive (all `busy`), at
+    most `limit` of them and never onto the episode's last frame: the state is exactly what as many
+    `_advance` calls give, at the cost of one look. When a skill has ended and its agent is to decide
+    after its last busy frame, that frame is left to the caller, which steps it and then looks.
+
+    Why this is exact: in such a frame nothing moves and nothing is taken, dropped or sent, `busy` only
+    counts down, and no agent's explore ends (so `reveal` is false). Every state of the loop has just been
+    observed, and looking again at an unchanged scene changes memory only by the frame stamped on what is
+    in view (observation.restamp): in a run of quiet frames, that of the run's last frame.
+    """
+    ahead = state.busy - (state.skill == T.Skill.NONE)  # quiet frames before each agent acts or decides
+    quiet = jnp.minimum(jnp.min(ahead), jnp.minimum(limit, params.max_frames - 1 - state.frame))
+    quiet = jnp.maximum(quiet, 0)
+    state = observation.restamp(state, state.frame + quiet - 1, quiet > 0, params)
+    return state._replace(busy=state.busy - quiet, frame=state.frame + quiet)
 
 
 def metrics(state: T.State) -> dict[str, jax.Array]:

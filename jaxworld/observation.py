@@ -37,18 +37,32 @@ def _in_view(agent_pos, agent_room, pos, room, reveal, radius):
     return (room == agent_room) & (near | reveal)
 
 
+def _visible(state, a, pos, room, carrier, reveal, omniscient, radius):
+    """bool[O]: the objects agent a sees now."""
+    in_view = _in_view(state.agent_pos[a], state.agent_room[a], pos, room, reveal, radius)
+    return state.obj_valid & (in_view | (carrier == a) | omniscient)
+
+
+def _sees_agents(state, a, reveal, omniscient, radius):
+    """bool[A]: the other agents agent a sees now."""
+    in_view = _in_view(state.agent_pos[a], state.agent_room[a], state.agent_pos, state.agent_room, reveal, radius)
+    return (in_view | omniscient) & (jnp.arange(state.agent_pos.shape[0]) != a)
+
+
+def _omniscient(params):
+    return jnp.isin(jnp.arange(params.num_agents), jnp.asarray(params.omniscient, jnp.int32))
+
+
 def observe(state: T.State, reveal: jax.Array, params: T.Params) -> T.State:
     """Update every agent's memory with what it sees now. `reveal[a]`: agent a sees its whole room."""
     pos, room, carrier = object_locations(state)
     agents = jnp.arange(params.num_agents)
     r = params.view_radius
-    omniscient = jnp.isin(agents, jnp.asarray(params.omniscient, jnp.int32))
+    omniscient = _omniscient(params)
 
     def one(a):
         here, my_room = state.agent_pos[a], state.agent_room[a]
-        visible = state.obj_valid & (
-            _in_view(here, my_room, pos, room, reveal[a], r) | (carrier == a) | omniscient[a]
-        )
+        visible = _visible(state, a, pos, room, carrier, reveal[a], omniscient[a], r)
         new = visible & ~state.mem_known[a]
         seen_state = true_mem_state(state, a, carrier)
         # Looked where an object was and it is not there: it is missing (the partner may have it).
@@ -66,9 +80,7 @@ def observe(state: T.State, reveal: jax.Array, params: T.Params) -> T.State:
         whole_room = reveal[a] | (far <= r)
         status = state.room_status[a].at[my_room].max(jnp.where(whole_room, T.RoomStatus.ALL, T.RoomStatus.PART))
         status = jnp.where(omniscient[a] & state.room_valid, T.RoomStatus.ALL, status)
-        sees_agent = (
-            _in_view(here, my_room, state.agent_pos, state.agent_room, reveal[a], r) | omniscient[a]
-        ) & (agents != a)
+        sees_agent = _sees_agents(state, a, reveal[a], omniscient[a], r)
         return dict(
             # Sticky until the agent's next skill starts: moves take several frames.
             new_seen=state.new_seen[a] | jnp.any(new & (carrier != a)),
@@ -84,3 +96,17 @@ def observe(state: T.State, reveal: jax.Array, params: T.Params) -> T.State:
         )
 
     return state._replace(**jax.vmap(one)(agents))
+
+
+def restamp(state: T.State, frame, when, params: T.Params) -> T.State:
+    """What `observe` (without reveal) records at `frame` in a state that it has already observed and in
+    which nothing has moved since: only the frames stamped on what is in view change. (Looking again at
+    an unchanged scene sees a subset of what was seen, in the same places and states.) `when`: bool,
+    restamp at all."""
+    pos, room, carrier = object_locations(state)
+    r, no_reveal, omniscient = params.view_radius, jnp.zeros((), bool), _omniscient(params)
+    agents = jnp.arange(params.num_agents)
+    visible = jax.vmap(lambda a: _visible(state, a, pos, room, carrier, no_reveal, omniscient[a], r))(agents)
+    sees = jax.vmap(lambda a: _sees_agents(state, a, no_reveal, omniscient[a], r))(agents)
+    return state._replace(mem_frame=jnp.where(when & visible, frame, state.mem_frame),
+                          seen_agent_frame=jnp.where(when & sees, frame, state.seen_agent_frame))

@@ -237,6 +237,45 @@ def test_step_until_decision_batched_equals_one_by_one(test_ids):
     assert np.asarray(jax.vmap(lambda s: dynamics.needs_decision(s).any())(batched)).all()
 
 
+def _frame_by_frame(state, action, params, max_frames=None):
+    """The reference for step_until_decision: start the actions, then frame_step one frame at a time."""
+    state = dynamics.apply_actions(state, action, dynamics.needs_decision(state), params)
+    bound = params.max_frames if max_frames is None else max_frames
+
+    def waiting(c):
+        return (c[0] < bound) & ~c[1].done & ~dynamics.needs_decision(c[1]).any()
+
+    return jax.lax.while_loop(waiting, lambda c: (c[0] + 1, dynamics.frame_step(c[1], params)), (0, state))[1]
+
+
+@pytest.mark.parametrize("max_frames", [None, 40])
+def test_step_until_decision_equals_stepping_frame_by_frame(test_ids, max_frames):
+    """step_until_decision jumps over frames in which every agent waits out a primitive: the states it
+    gives are those of stepping every frame, bit for bit, also at the end of the frame budget (short here,
+    so that every episode reaches it) and with the oracle's full view."""
+    from agents.heuristic import heuristic_policy
+
+    params = PARAMS.replace(max_frames=700, omniscient=(1,))
+
+    def run(spec, key, stepper):
+        def body(i, c):
+            s, key = c
+            key, k = jax.random.split(key)
+            pol = jax.lax.cond(i % 4 == 0, lambda s: random_policy(k, s, params),
+                               lambda s: heuristic_policy(None, s, params), s)
+            return stepper(s, pol, params, max_frames), key
+
+        return jax.lax.fori_loop(0, 45, body, (dynamics.reset(spec, params), key))[0]
+
+    specs, keys = episodes.specs(test_ids[:6]), jax.random.split(jax.random.PRNGKey(3), 6)
+    fast, ref = (jax.jit(jax.vmap(functools.partial(run, stepper=f)))(specs, keys)
+                 for f in (dynamics.step_until_decision, _frame_by_frame))
+    for name, x, y in zip(T.State._fields, fast, ref):
+        for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+    assert np.asarray(fast.done).all() and np.asarray(fast.decisions).sum() > 50
+
+
 def test_step_rewards_and_auto_reset():
     params = PARAMS.replace(max_frames=5, auto_reset=True)
     step = jax.jit(lambda k, s, a: dynamics.step(k, s, a, params))
