@@ -277,16 +277,18 @@ class Harness:
         with no_gc_pauses():
             host.prefetch({e for e, _ in pairs})
             ctx = {}
-            for e, a in pairs:
-                ep, tr = host.episode(e), traces[e]
+            for e, a in pairs:  # menus first, then texts (as text.round.render_round: ~9% faster)
+                ep = host.episode(e)
                 planner = self.planners[self.seat_of(a)]
-                index = tr["count"][a]
-                staged = planner.has_message_stage(index)
+                staged = planner.has_message_stage(traces[e]["count"][a])
                 # Without a message stage the final menu is known now: render once.
                 menu = build_menu(ep, a, allow_message=not staged and planner.talks)
-                d = Decision(tr["episode_id"], a, index, render(ep, a, self.params, menu, self.style),
-                             _seed(self.config["seed"], tr["episode_id"], a, index))
-                ctx[e, a] = {"ep": ep, "planner": planner, "decision": d, "menu": menu, "staged": staged}
+                ctx[e, a] = {"ep": ep, "planner": planner, "menu": menu, "staged": staged}
+            for (e, a), c in ctx.items():
+                tr = traces[e]
+                index = tr["count"][a]
+                c["decision"] = Decision(tr["episode_id"], a, index, render(c["ep"], a, self.params, c["menu"], self.style),
+                                         _seed(self.config["seed"], tr["episode_id"], a, index))
                 self._close_previous(tr, truth, e, a)
         # Stage 1: messages (CoELA, RoCo's opening dialogue).
         stage1 = [(k, c["planner"].message_request(c["decision"])) for k, c in ctx.items()]

@@ -1,6 +1,10 @@
 """Rendered prompts per second: one device-to-host transfer per round, then menu + text per agent.
 
-    python benchmarks/text_render.py --batch 1024 --rounds 20
+    python benchmarks/text_render.py --batch 1024 --rounds 40
+
+Each round steps the batch (untimed, like the harness) and renders it in one style; the styles take turns
+round by round, so that the machine's swings hit both alike. Building each episode's static text (once
+per episode) falls in the first round, that is on `full`.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import time
 
 import jax
@@ -23,31 +28,35 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1024)
-    ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=40)
     ap.add_argument("--json", default="benchmarks/results/text_render.json")
     args = ap.parse_args()
     params = T.Params()
     specs = episodes.specs(episodes.split_ids("train", args.batch))
     reset = jax.jit(jax.vmap(lambda s: dynamics.reset(s, params)))
     sud = jax.jit(jax.vmap(lambda s: dynamics.step_until_decision(s, heuristic_policy(None, s, params), params)))
-    state = reset(specs)
-    rows = []
-    for style in R.STYLES:
-        s = state
-        prompts, chars, seconds = 0, 0, 0.0
-        for _ in range(args.rounds):
-            s = jax.block_until_ready(sud(s))
-            t0 = time.perf_counter()
-            _, batch = render_round(s, params, style)
-            seconds += time.perf_counter() - t0
-            prompts += len(batch)
-            chars += sum(len(p.text) for p in batch)
-        rows.append({"style": style, "batch": args.batch, "prompts": prompts, "seconds": seconds,
-                     "prompts_per_s": prompts / seconds, "mean_chars": chars / max(prompts, 1)})
-    print("| style | batch | prompts | prompts/s | mean chars |")
-    print("|---|---|---|---|---|")
+    s = reset(specs)
+    stats = {style: {"prompts": 0, "chars": 0, "seconds": 0.0, "rounds": []} for style in R.STYLES}
+    for i in range(args.rounds):
+        s = jax.block_until_ready(sud(s))
+        style = R.STYLES[i % len(R.STYLES)]
+        t0 = time.perf_counter()
+        _, batch = render_round(s, params, style)
+        dt = time.perf_counter() - t0
+        st = stats[style]
+        st["seconds"] += dt
+        st["prompts"] += len(batch)
+        st["chars"] += sum(len(p.text) for p in batch)
+        st["rounds"].append(len(batch) / dt)
+    rows = [{"style": style, "batch": args.batch, "rounds": len(st["rounds"]), "prompts": st["prompts"],
+             "seconds": st["seconds"], "prompts_per_s": st["prompts"] / st["seconds"],
+             "median_round_prompts_per_s": statistics.median(st["rounds"]),
+             "mean_chars": st["chars"] / max(st["prompts"], 1)} for style, st in stats.items()]
+    print("| style | batch | prompts | prompts/s | median round (prompts/s) | mean chars |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['style']} | {r['batch']} | {r['prompts']} | {r['prompts_per_s']:,.0f} | {r['mean_chars']:.0f} |")
+        print(f"| {r['style']} | {r['batch']} | {r['prompts']} | {r['prompts_per_s']:,.0f} | "
+              f"{r['median_round_prompts_per_s']:,.0f} | {r['mean_chars']:.0f} |")
     os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
     with open(args.json, "w") as f:
         json.dump({"machine": platform.machine(), "cpus": os.cpu_count(), "date": time.strftime("%Y-%m-%d"),

@@ -211,11 +211,14 @@ class HFBackend:
 
     @torch.no_grad()
     def _generate_greedy(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
-        """Greedy rows through `generate` (its batched decoding is the fast path)."""
+        """Greedy rows through `generate` (its batched decoding is the fast path), with a static KV cache:
+        the default dynamic one is concatenated anew at every token, which at batch 64 took three quarters
+        of the time (torch profiler; same tokens either way)."""
         ids, mask = self._padded(prompts)
         out = self.model.generate(
             input_ids=ids, attention_mask=mask, do_sample=False, max_new_tokens=max(r.sampling.max_tokens for r in requests),
             eos_token_id=sorted(self.stop_ids), pad_token_id=self.tokenizer.pad_token_id,
+            cache_implementation="static",
         )
         new = out[:, ids.shape[1]:].tolist()
         return [self._finish(toks, r, len(p)) for toks, r, p in zip(new, requests, prompts)]

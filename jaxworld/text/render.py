@@ -106,17 +106,20 @@ def _history(st: StaticText, rec: list[int]) -> list[tuple[int, str, int]]:
             for i in range(HIST, HIST + 5 * rec[_N_HIST], 5)]
 
 
-def _history_lines(st: StaticText, rec: list[int], template: str, outcomes: dict[int, str], last: int) -> list[str]:
-    """The last `last` entries of _history, each as `template.format(frame, text, outcome text)`; the hot
-    loop of a prompt, so without the intermediate tuples."""
+def _history_lines(st: StaticText, rec: list[int], full: bool, last: int) -> list[str]:
+    """The last `last` entries of _history as lines of the full or the compact style; the hot loop of a
+    prompt, so without the intermediate tuples and with f-strings (twice as fast as str.format)."""
     texts = st.one_arg_texts or _fill_one_arg_texts(st)
-    fmt, end = template.format, HIST + 5 * rec[_N_HIST]
+    end = HIST + 5 * rec[_N_HIST]
     out = []
     for i in range(max(HIST, end - 5 * last), end, 5):
-        f, skill, arg0, arg1, o = rec[i:i + 5]
+        skill, arg0 = rec[i + 1], rec[i + 2]
         table = texts.get(skill)
-        text = table[arg0] if table is not None and 0 <= arg0 < len(table) else _command_text(st, skill, arg0, arg1)
-        out.append(fmt(f, text, outcomes[o]))
+        text = table[arg0] if table is not None and 0 <= arg0 < len(table) else _command_text(st, skill, arg0, rec[i + 3])
+        if full:
+            out.append(f"frame {rec[i]}: {text} ({_OUTCOME_FULL[rec[i + 4]]})")
+        else:
+            out.append(f"f{rec[i]} {text} ({_OUTCOME_SHORT[rec[i + 4]]})")
     return out
 
 
@@ -193,9 +196,9 @@ def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
     talk = dialogue(ep, a, params) if msg_count else []
     lines += [f'{_name(s)} (frame {f}): "{t}"' for s, f, t in talk] or ["(none)"]
     lines += ["", "Previous actions:"]
-    lines += _history_lines(st, rec, "frame {}: {} ({})", _OUTCOME_FULL, T.HISTORY_LEN) or ["(none)"]
+    lines += _history_lines(st, rec, True, T.HISTORY_LEN) or ["(none)"]
     lines += ["", "Available actions:"]
-    lines += [o.line() for o in menu]
+    lines += [f"{o.letter}. {o.text}" for o in menu]  # (Option.line, inlined: the hot loop)
     return "\n".join(lines)
 
 
@@ -223,9 +226,9 @@ def render_compact(ep: dict, a: int, params: T.Params, menu: list[Option]) -> st
                                         for r in st.valid_rooms if r != here]))
     talk = dialogue(ep, a, params, last=4) if msg_count else []
     lines.append("msgs: " + (" | ".join([f"{_name(s)}@{f}: {t}" for s, f, t in talk]) or "-"))
-    lines.append("acts: " + ("; ".join(_history_lines(st, rec, "f{} {} ({})", _OUTCOME_SHORT, 5)) or "-"))
+    lines.append("acts: " + ("; ".join(_history_lines(st, rec, False, 5)) or "-"))
     lines.append("options:")
-    lines += [o.line() for o in menu]
+    lines += [f"{o.letter}. {o.text}" for o in menu]  # (Option.line, inlined: the hot loop)
     return "\n".join(lines)
 
 
