@@ -87,6 +87,10 @@ class LLMPlanner:
         self._system = load_template(self.system_template, self.prompt_dir).safe_substitute()
         self._action = load_template(self.action_template, self.prompt_dir)
         self.answer_rule, self.answer_slot = ANSWER_RULES[self.answers]
+        self._action_parts: dict[int, list[str]] = {}  # agent -> the template's text around each $observation
+        self._mark = "\x00observation\x00"
+        while self._mark in self._action.template:  # (a marker the template cannot hold)
+            self._mark += "\x00"
 
     def allowed(self, menu) -> tuple[str, ...] | None:
         """The allowed answers for a menu (None when unconstrained or the menu has an open message)."""
@@ -112,9 +116,16 @@ class LLMPlanner:
         return self.talks
 
     def user_prompt(self, observation: str, agent: int = 0) -> str:
-        """The user turn of the action request (behaviour cloning writes its data with this very prompt)."""
-        return self._action.safe_substitute(observation=observation, agent=agent, answer_rule=self.answer_rule,
-                                            answer_slot=self.answer_slot)
+        """The user turn of the action request (behaviour cloning writes its data with this very prompt).
+
+        The template is filled once per agent around a marker, then the observation is joined in: the same
+        text as substituting it each time, since substitution never looks inside what it inserts."""
+        parts = self._action_parts.get(agent)
+        if parts is None:
+            filled = self._action.safe_substitute(observation=self._mark, agent=agent,
+                                                  answer_rule=self.answer_rule, answer_slot=self.answer_slot)
+            parts = self._action_parts[agent] = filled.split(self._mark)
+        return observation.join(parts)
 
     def action_request(self, d: Decision, menu=None) -> Request:
         """The menu answer's request; `menu` (the options shown) gives the allowed answers when constrained."""

@@ -5,6 +5,8 @@ import re
 import threading
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.config import apply_overrides, load_config, validate_eval_config
 from agents.harness import Harness
@@ -234,6 +236,28 @@ def test_planner_answers_letters_or_option_texts():
     assert "Action: <option>" in r.messages[1][1]
     with pytest.raises(ValueError, match="answers must be one of letters, texts"):
         make_planner("react", answers="numbers")
+
+
+@settings(max_examples=60, deadline=None)
+@given(observation=st.text(alphabet=st.sampled_from("ab $${}\n\x00observation"), max_size=40),
+       agent=st.integers(0, 3))
+def test_user_prompt_is_the_template_filled_in(tmp_path_factory, observation, agent):
+    """user_prompt fills the template once per agent and joins each observation in: the text must be that
+    of substituting it, also for observations with `$`, braces, NULs or the marker's letters, and for a
+    template that holds the marker."""
+    import string
+
+    from agents.planners import make_planner
+
+    prompts = tmp_path_factory.getbasetemp() / "prompts"
+    prompts.mkdir(exist_ok=True)
+    for name, text in {"system": "sys", "react": "[$observation] me=$agent $answer_rule $$ ${observation} \x00observation\x00"}.items():
+        (prompts / f"{name}.txt").write_text(text, encoding="utf-8")
+    for planner in (make_planner("react"), make_planner("react", prompt_dir=str(prompts))):
+        want = string.Template(planner._action.template).safe_substitute(
+            observation=observation, agent=agent, answer_rule=planner.answer_rule, answer_slot=planner.answer_slot)
+        assert planner.user_prompt(observation, agent) == want
+        assert planner.user_prompt(observation, agent) == want  # (the second call reads the cached parts)
 
 
 def test_constrained_answers_come_from_each_decisions_own_menu(tmp_path):
