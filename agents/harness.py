@@ -277,7 +277,7 @@ class Harness:
         with no_gc_pauses():
             host.prefetch({e for e, _ in pairs})
             ctx = {}
-            for e, a in pairs:  # menus first, then texts (as text.round.render_round: ~9% faster)
+            for e, a in pairs:  # menus first, then texts (as text.round.render_round; 1.03-1.17x side by side)
                 ep = host.episode(e)
                 planner = self.planners[self.seat_of(a)]
                 staged = planner.has_message_stage(traces[e]["count"][a])

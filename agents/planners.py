@@ -88,9 +88,9 @@ class LLMPlanner:
         self._action = load_template(self.action_template, self.prompt_dir)
         self.answer_rule, self.answer_slot = ANSWER_RULES[self.answers]
         self._action_parts: dict[int, list[str]] = {}  # agent -> the template's text around each $observation
-        self._mark = "\x00observation\x00"
-        while self._mark in self._action.template:  # (a marker the template cannot hold)
-            self._mark += "\x00"
+        # One character found nowhere in the template or the other values: splitting at it is exact.
+        held = self._action.template + self.answer_rule + self.answer_slot
+        self._mark = next(chr(c) for c in range(0xE000, 0xF900) if chr(c) not in held)
 
     def allowed(self, menu) -> tuple[str, ...] | None:
         """The allowed answers for a menu (None when unconstrained or the menu has an open message)."""

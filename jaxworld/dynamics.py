@@ -130,6 +130,12 @@ def step_until_decision(state: T.State, action: T.Action, params: T.Params,
     `max_frames` bounds one call (the episode may then return with nobody deciding; call again). Under
     vmap a call lasts as long as its slowest episode, so a bound keeps one long skill (an explore) from
     holding the whole batch; outcomes are the same, frame for frame.
+
+    Frames in which every agent only waits out its primitive are jumped over (see `_skip_quiet`): the
+    states are those of stepping every frame, for any state that reset, step or step_until_decision gave
+    with the same params (each ends with a look). A state edited by hand (an agent moved, say), or one
+    observed under other params (view radius, omniscient seats), should take one frame_step (with
+    apply_actions) first.
     """
     state = apply_actions(state, action, needs_decision(state), params)
 

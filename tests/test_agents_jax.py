@@ -41,6 +41,35 @@ def test_mixed_team(tdw24):
         rollout.run(tdw24[:4], ("greedy",))
 
 
+def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
+    """run_episode steps in decision rounds; the reference applies the team's action to the deciding
+    agents before every frame. Same final states, for a team of an oracle and a random agent."""
+    import jax
+
+    from jaxworld import dynamics
+
+    agents = ("oracle", "random")
+    params = rollout.with_oracle_seats(T.Params(max_frames=800), agents)
+    policy = rollout.team_policy(agents)
+
+    def frame_loop(spec):
+        key = jax.random.key(0)
+
+        def body(s):
+            s = dynamics.apply_actions(s, policy(key, s, params), dynamics.needs_decision(s), params)
+            return dynamics.frame_step(s, params)
+
+        return jax.lax.while_loop(lambda s: ~s.done, body, dynamics.reset(spec, params))
+
+    specs = episodes.specs(tdw24[:4])
+    fast = jax.jit(jax.vmap(lambda sp: rollout.run_episode(sp, policy, params)))(specs)
+    ref = jax.jit(jax.vmap(frame_loop))(specs)
+    for name, x, y in zip(T.State._fields, fast, ref):
+        for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+    assert np.asarray(fast.decisions).sum() > 20
+
+
 # Golden trajectories: exact outcomes of fixed episodes. A change here is a change of the world or of
 # the heuristic: bump WORLD_VERSION (jaxworld/types.py) and update these numbers in the same commit.
 GOLDEN = {

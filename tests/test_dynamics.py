@@ -252,18 +252,14 @@ def _frame_by_frame(state, action, params, max_frames=None):
 def test_step_until_decision_equals_stepping_frame_by_frame(test_ids, max_frames):
     """step_until_decision jumps over frames in which every agent waits out a primitive: the states it
     gives are those of stepping every frame, bit for bit, also at the end of the frame budget (short here,
-    so that every episode reaches it) and with the oracle's full view."""
-    from agents.heuristic import heuristic_policy
-
+    so that every episode reaches it), with the oracle's full view, messages and waits."""
     params = PARAMS.replace(max_frames=700, omniscient=(1,))
 
     def run(spec, key, stepper):
         def body(i, c):
             s, key = c
             key, k = jax.random.split(key)
-            pol = jax.lax.cond(i % 4 == 0, lambda s: random_policy(k, s, params),
-                               lambda s: heuristic_policy(None, s, params), s)
-            return stepper(s, pol, params, max_frames), key
+            return stepper(s, _mixed_commands(i, k, s, params), params, max_frames), key
 
         return jax.lax.fori_loop(0, 45, body, (dynamics.reset(spec, params), key))[0]
 
@@ -274,6 +270,7 @@ def test_step_until_decision_equals_stepping_frame_by_frame(test_ids, max_frames
         for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
     assert np.asarray(fast.done).all() and np.asarray(fast.decisions).sum() > 50
+    assert np.asarray(fast.msg_count).sum() > 0
 
 
 def test_step_rewards_and_auto_reset():
@@ -297,12 +294,28 @@ def test_message_codec_round_trip_and_truncation():
     assert not enc.truncated and messages.decode(enc.data, enc.length) == "ok"
 
 
-def _pinned_rollout(specs, keys):
-    """Heuristic, random and scripted commands (messages, empty messages, waits, unknown skills, random
-    put-ins) for 60 bounded decision rounds, then 40 frames of `step`."""
+def _mixed_commands(i, k, s, params):
+    """Round i's commands: random or heuristic, and in some rounds scripted ones for everyone (messages,
+    empty messages, waits, unknown skills, random put-ins)."""
     from agents.heuristic import heuristic_policy
 
-    params, A = PARAMS, PARAMS.num_agents
+    A = params.num_agents
+    pol = jax.lax.cond(i % 3 == 0, lambda s: random_policy(k, s, params),
+                       lambda s: heuristic_policy(None, s, params), s)
+    special = jnp.select([i % 7 == 1, i % 11 == 2, i % 13 == 3, i % 17 == 4, i % 19 == 5],
+                         [S.SEND_MESSAGE, S.WAIT, 42, S.PUT_IN, S.SEND_MESSAGE], 0)
+    args = jax.random.randint(k, (2, A), -2, 17)
+    msg = jnp.broadcast_to(jnp.arange(params.message_len, dtype=jnp.uint8) + 65, (A, params.message_len))
+    length = jnp.where(i % 19 == 5, 0, 5 + i % 4) * jnp.ones(A, jnp.int32)
+    scripted = T.Action(jnp.full(A, special, jnp.int32), args[0], args[1], msg, length)
+    return jax.tree.map(lambda x, y: jnp.where(special > 0, x, y), scripted, pol)
+
+
+def _pinned_rollout(specs, keys):
+    """Mixed commands (_mixed_commands) for 60 bounded decision rounds, then 40 frames of `step`."""
+    from agents.heuristic import heuristic_policy
+
+    params = PARAMS
 
     def run(spec, key):
         s = dynamics.reset(spec, params)
@@ -310,16 +323,7 @@ def _pinned_rollout(specs, keys):
         def body(i, c):
             s, key = c
             key, k = jax.random.split(key)
-            pol = jax.lax.cond(i % 3 == 0, lambda s: random_policy(k, s, params),
-                               lambda s: heuristic_policy(None, s, params), s)
-            special = jnp.select([i % 7 == 1, i % 11 == 2, i % 13 == 3, i % 17 == 4, i % 19 == 5],
-                                 [S.SEND_MESSAGE, S.WAIT, 42, S.PUT_IN, S.SEND_MESSAGE], 0)
-            args = jax.random.randint(k, (2, A), -2, 17)
-            msg = jnp.broadcast_to(jnp.arange(params.message_len, dtype=jnp.uint8) + 65, (A, params.message_len))
-            length = jnp.where(i % 19 == 5, 0, 5 + i % 4) * jnp.ones(A, jnp.int32)
-            scripted = T.Action(jnp.full(A, special, jnp.int32), args[0], args[1], msg, length)
-            pol = jax.tree.map(lambda x, y: jnp.where(special > 0, x, y), scripted, pol)
-            return dynamics.step_until_decision(s, pol, params, 40), key
+            return dynamics.step_until_decision(s, _mixed_commands(i, k, s, params), params, 40), key
 
         s, key = jax.lax.fori_loop(0, 60, body, (s, key))
         return jax.lax.fori_loop(

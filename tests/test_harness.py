@@ -5,7 +5,7 @@ import re
 import threading
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from agents.config import apply_overrides, load_config, validate_eval_config
@@ -238,20 +238,27 @@ def test_planner_answers_letters_or_option_texts():
         make_planner("react", answers="numbers")
 
 
-@settings(max_examples=60, deadline=None)
-@given(observation=st.text(alphabet=st.sampled_from("ab $${}\n\x00observation"), max_size=40),
+_TEMPLATE_PIECES = ["$observation", "${observation}", "$agent", "$answer_rule", "$$", "\x00", "observation", "\ue000",
+                    "\ue001", "{", " ", "\n", "x"]
+
+
+@settings(max_examples=80, deadline=None)
+@example(observation="OBS", template="\x00observation$observation", agent=0)  # a marker's text next to the slot
+@example(observation="OBS", template="A\x00observation\x00$observation B", agent=1)
+@example(observation="$agent", template="$observation$observation", agent=2)
+@given(observation=st.text(alphabet=st.sampled_from("ab $${}\n\x00\ue000observation"), max_size=40),
+       template=st.lists(st.sampled_from(_TEMPLATE_PIECES), max_size=12).map("".join),
        agent=st.integers(0, 3))
-def test_user_prompt_is_the_template_filled_in(tmp_path_factory, observation, agent):
+def test_user_prompt_is_the_template_filled_in(tmp_path_factory, observation, template, agent):
     """user_prompt fills the template once per agent and joins each observation in: the text must be that
-    of substituting it, also for observations with `$`, braces, NULs or the marker's letters, and for a
-    template that holds the marker."""
+    of substituting it, for any template (none, one or several observation slots, next to NULs, `$`s and
+    the private-use characters a marker could be) and any observation."""
     import string
 
     from agents.planners import make_planner
 
-    prompts = tmp_path_factory.getbasetemp() / "prompts"
-    prompts.mkdir(exist_ok=True)
-    for name, text in {"system": "sys", "react": "[$observation] me=$agent $answer_rule $$ ${observation} \x00observation\x00"}.items():
+    prompts = tmp_path_factory.mktemp("prompts")
+    for name, text in {"system": "sys", "react": template}.items():
         (prompts / f"{name}.txt").write_text(text, encoding="utf-8")
     for planner in (make_planner("react"), make_planner("react", prompt_dir=str(prompts))):
         want = string.Template(planner._action.template).safe_substitute(

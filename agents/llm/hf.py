@@ -211,14 +211,16 @@ class HFBackend:
 
     @torch.no_grad()
     def _generate_greedy(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
-        """Greedy rows through `generate` (its batched decoding is the fast path), with a static KV cache:
-        the default dynamic one is concatenated anew at every token, which at batch 64 took three quarters
-        of the time (torch profiler; same tokens either way)."""
+        """Greedy rows through `generate` (its batched decoding is the fast path). On the CPU with a static
+        KV cache: the default dynamic one is concatenated anew at every token, which at batch 64 took three
+        quarters of a tiny model's generate (torch profiler; the same tokens on the benchmark's prompts).
+        Not on accelerators, where generate would compile the model for a static cache, anew for each
+        batch shape (measured on the CPU only)."""
         ids, mask = self._padded(prompts)
+        cache = {"cache_implementation": "static", "disable_compile": True} if str(self.device).startswith("cpu") else {}
         out = self.model.generate(
             input_ids=ids, attention_mask=mask, do_sample=False, max_new_tokens=max(r.sampling.max_tokens for r in requests),
-            eos_token_id=sorted(self.stop_ids), pad_token_id=self.tokenizer.pad_token_id,
-            cache_implementation="static",
+            eos_token_id=sorted(self.stop_ids), pad_token_id=self.tokenizer.pad_token_id, **cache,
         )
         new = out[:, ids.shape[1]:].tolist()
         return [self._finish(toks, r, len(p)) for toks, r, p in zip(new, requests, prompts)]

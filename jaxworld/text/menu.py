@@ -32,6 +32,7 @@ class Option(NamedTuple):
     open_message: bool = False  # a send-message entry whose text the answer must supply
 
     def line(self) -> str:
+        """The option as the menu shows it (render writes this format inline; tests compare both)."""
         return f"{self.letter}. {self.text}"
 
 

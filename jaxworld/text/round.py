@@ -31,8 +31,8 @@ def render_round(state: T.State, params: T.Params, style: str = "full", allow_me
     messages = messages or {}
     with no_gc_pauses():
         host.prefetch(deciding.any(1).nonzero()[0])
-        # All menus, then all texts: each pass keeps its own code and memos in the CPU caches (~9% faster
-        # than both per agent, side by side).
+        # All menus, then all texts: each pass keeps its own code and memos in the CPU caches (1.1-1.3x with
+        # the other changes of BENCHMARKS' session 4, side by side).
         menus = [build_menu(host.episode(e), a, allow_message, messages.get((e, a))) for e, a in pairs]
         prompts = [Prompt(e, a, menu, render(host.episode(e), a, params, menu, style))
                    for (e, a), menu in zip(pairs, menus)]
