@@ -40,6 +40,7 @@ from jaxworld.text.menu import Command, build_menu, command_arrays
 from jaxworld.text.render import render
 
 TRACE_SCHEMA = 1
+REFILL_CHUNK = 64  # new episodes reset at once when finished ones leave their slots
 STATUSES = ("completed", "frame_limit", "aborted", "backend_error")
 DEFAULT_ACTIONS = {"explore": Command(T.Skill.EXPLORE), "wait": Command(T.Skill.WAIT),
                    "transport": Command(T.Skill.TRANSPORT)}
@@ -201,15 +202,17 @@ class Harness:
         if queue and free:
             take = free[: len(queue)]
             new_ids = [queue.popleft() for _ in take]
-            # Reset a full lane with the new episodes in their rows (other rows repeat their current one),
-            # then take those rows: fixed shapes, so the compiled reset and refill serve every round
-            # (slicing and scattering `len(take)` rows compiled anew for every new count).
-            ids = list(lane.slots)
-            for e, eid in zip(take, new_ids):
-                ids[e] = eid
-            rows = np.zeros(lane.size, bool)
-            rows[take] = True
-            lane.state = self._refill(lane.state, self._reset(episodes.specs(ids)), rows)
+            # The new episodes are reset in chunks of one fixed size (the last one padded with repeats) and
+            # scattered into their rows (padding rows point past the lane and are dropped): fixed shapes, so
+            # one compiled reset and refill serve every round (slicing `len(take)` rows compiled anew for
+            # every new count), and a round resets only as many episodes as it starts, in chunks (a full
+            # lane of 1024 takes ~0.16 s, a round's whole step ~0.03 s).
+            size = min(lane.size, REFILL_CHUNK)
+            for lo in range(0, len(take), size):
+                rows, ids = take[lo:lo + size], new_ids[lo:lo + size]
+                pad = size - len(rows)
+                fresh = self._reset(episodes.specs(ids + [ids[-1]] * pad))
+                lane.state = self._refill(lane.state, fresh, np.asarray(rows + [lane.size] * pad, np.int32))
             for e, eid in zip(take, new_ids):
                 lane.slots[e], traces[e], live[e] = eid, self._new_trace(eid), True
         if not live.any():
@@ -506,8 +509,8 @@ def _compiled(params: T.Params, jax_team: tuple[str, ...], round_frames: int | N
     def outcomes(s):  # what decides whether an episode is over, and how
         return s.done, s.invalid_actions.sum(1), (s.obj_delivered & ~s.obj_is_container).sum(1)
 
-    def refill(state, fresh, rows):  # rows: bool[B]
-        return jax.tree.map(lambda s, f: jnp.where(rows.reshape((-1,) + (1,) * (s.ndim - 1)), f, s), state, fresh)
+    def refill(state, fresh, rows):  # rows: int[chunk], one per fresh episode; past the batch: dropped
+        return jax.tree.map(lambda s, f: s.at[rows].set(f, mode="drop"), state, fresh)
 
     def reset(spec):
         return dynamics.reset(spec, params)

@@ -57,9 +57,8 @@ def _pick(pred, on_true: Effect, on_false: Effect) -> Effect:
     return jax.tree.map(lambda x, y: jnp.where(pred, x, y), on_true, on_false)
 
 
-def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array, busy=False) -> T.State:
-    """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it;
-    `busy`: the agent waits out a primitive this frame (pass no effect then)."""
+def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array) -> T.State:
+    """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it."""
     e = effect
     agents = jnp.arange(params.num_agents) == a
     objects = jnp.arange(T.NUM_OBJECTS)
@@ -67,8 +66,7 @@ def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Arra
     first = state.frame == state.skill_start[a]
     invalid = ends & first & jnp.isin(e.outcome, jnp.asarray([int(o) for o in T.INVALID_OUTCOMES]))
     slot = (state.hist_count[a] - 1) % T.HISTORY_LEN
-    busy = jnp.where(busy, state.busy[a] - 1, jnp.where(
-        ends, jnp.maximum(e.cost, 1) - 1, jnp.where(e.move, params.move_frames - 1, state.busy[a])))
+    busy = jnp.where(ends, jnp.maximum(e.cost, 1) - 1, jnp.where(e.move, params.move_frames - 1, state.busy[a]))
     taken = objects == e.grasp
     put = objects == e.put
     carried = e.drop & (carrier == a)

@@ -308,11 +308,14 @@ def test_lanes_give_the_same_traces(tmp_path):
     assert records(3) == one  # unequal lanes: the last has an idle row
 
 
-def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog):
+def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, monkeypatch):
     """Episodes beyond the batch refill the slots of finished ones with fixed shapes: a run compiles each of
     its functions once, however many episodes finish together (slicing that many rows compiled anew for
-    every new count, tens of times in a long collection)."""
+    every new count, tens of times in a long collection). New episodes are reset in chunks (resetting a
+    whole lane for a few of them cost more than a round): with chunks of 2, the episodes are the same."""
     import jax
+
+    import agents.harness as harness_module
 
     cfg = config(tmp_path, "react", episodes=12, batch_size=5)  # a batch size no other test compiles
     with caplog.at_level("WARNING"), jax.log_compiles(True):
@@ -320,3 +323,8 @@ def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog):
     assert sum(results["statuses"].values()) == 12
     compiled = re.findall(r"Compiling (\S+) with global shapes", caplog.text)
     assert "jit(refill)" in compiled and len(compiled) == len(set(compiled)), compiled
+    monkeypatch.setattr(harness_module, "REFILL_CHUNK", 2)
+    chunked = Harness({**cfg, "output": str(tmp_path / "chunked")}, {"m": ScriptedBackend(smart)}).run(progress=False)
+    key = lambda r: sorted((e["episode_id"], e["status"], e["delivered"], e["frames"], e["decisions"])  # noqa: E731
+                           for e in r["episodes"])
+    assert key(chunked) == key(results)
