@@ -145,8 +145,7 @@ def step_until_decision(state: T.State, action: T.Action, params: T.Params,
     # The loop stops before a finished episode would step (also under vmap, where the loop keeps the old
     # value of every episode whose condition is false), so it steps without frame_step's guard.
     if max_frames is None:
-        return jax.lax.while_loop(waiting, lambda s: _advance(_skip_quiet(s, params.max_frames, params), params),
-                                  state)
+        max_frames = params.max_frames  # (no call can take more frames than an episode has)
 
     def body(c):
         taken, s = c
