@@ -36,8 +36,9 @@ from jaxworld import dynamics, episodes, report
 from jaxworld import types as T
 from jaxworld.text import parse as P
 from jaxworld.text.host import HostBatch, no_gc_pauses
-from jaxworld.text.menu import Command, build_menu, command_arrays
-from jaxworld.text.render import render
+from jaxworld.text.menu import Command, build_menu, build_menu_with_lines, command_arrays
+from jaxworld.text.pool import RenderPool
+from jaxworld.text.render import render, render_body, with_lines
 
 TRACE_SCHEMA = 1
 REFILL_CHUNK = 64  # new episodes reset at once when finished ones leave their slots
@@ -65,10 +66,13 @@ class Seat:
 
 
 class Harness:
-    def __init__(self, config: dict, backends: dict[str, Any] | None = None, lanes: int | None = None):
+    def __init__(self, config: dict, backends: dict[str, Any] | None = None, lanes: int | None = None,
+                 render_pool: RenderPool | None = None):
         """`config`: see configs/eval/*.yaml. `backends`: ready backend objects by name (else built from
         config['backends']). `lanes`: how many lanes the batch steps in (default 1; more overlap a lane's
-        step with the others' decisions, which pays only with a free core; results do not depend on it)."""
+        step with the others' decisions, which pays only with a free core; results do not depend on it).
+        `render_pool`: a jaxworld.text.pool.RenderPool whose worker writes part of each round's prompts
+        (the same prompts; the caller closes it)."""
         from agents.config import build_backends, validate_eval_config
 
         self.config = validate_eval_config(config)
@@ -97,6 +101,7 @@ class Harness:
         names = tuple(self.seats[i % len(self.seats)].planner if self.seats[i % len(self.seats)].planner in JAX_PLANNERS
                       else "heuristic" for i in range(A))
         self.lanes = lanes
+        self.render_pool = render_pool
         (self._reset, self._step, self._jax_actions, self._outcomes, self._batch_metrics,
          self._refill) = _compiled(self.params, names, cfg["round_frames"])
 
@@ -277,6 +282,10 @@ class Harness:
         if not pairs:
             return 0
         tokens = 0
+        pool = self.render_pool
+        split = round(len(pairs) * pool.share) if pool is not None else 0
+        if split:  # the worker writes these bodies while this process builds the menus (as text.round.render_round)
+            pool.submit(host.arrays, self.params, pairs[:split], self.style)
         with no_gc_pauses():
             host.prefetch({e for e, _ in pairs})
             ctx = {}
@@ -285,12 +294,16 @@ class Harness:
                 planner = self.planners[self.seat_of(a)]
                 staged = planner.has_message_stage(traces[e]["count"][a])
                 # Without a message stage the final menu is known now: render once.
-                menu = build_menu(ep, a, allow_message=not staged and planner.talks)
-                ctx[e, a] = {"ep": ep, "planner": planner, "menu": menu, "staged": staged}
-            for (e, a), c in ctx.items():
+                menu, lines = build_menu_with_lines(ep, a, allow_message=not staged and planner.talks)
+                ctx[e, a] = {"ep": ep, "planner": planner, "menu": menu, "lines": lines, "staged": staged}
+            bodies = [render_body(host.episode(e), a, self.params, self.style) for e, a in pairs[split:]]
+            if split:
+                bodies[:0] = pool.collect()
+            for ((e, a), c), body in zip(ctx.items(), bodies):
                 tr = traces[e]
                 index = tr["count"][a]
-                c["decision"] = Decision(tr["episode_id"], a, index, render(c["ep"], a, self.params, c["menu"], self.style),
+                c["body"] = body  # what the prompt says before its menu: the same after a message stage
+                c["decision"] = Decision(tr["episode_id"], a, index, with_lines(body, c["lines"]),
                                          _seed(self.config["seed"], tr["episode_id"], a, index))
                 self._close_previous(tr, truth, e, a)
         # Stage 1: messages (CoELA, RoCo's opening dialogue).
@@ -309,9 +322,9 @@ class Harness:
             if c["staged"]:
                 msg = clean_message(c.get("message_raw", ""))
                 allow = planner.menu_has_message(d) or bool(msg)
-                menu = build_menu(c["ep"], a, allow_message=allow, message=msg or None)
+                menu, lines = build_menu_with_lines(c["ep"], a, allow_message=allow, message=msg or None)
                 c["menu"] = menu
-                c["decision"] = d = dataclasses.replace(d, observation=render(c["ep"], a, self.params, menu, self.style))
+                c["decision"] = d = dataclasses.replace(d, observation=with_lines(c["body"], lines))
             stage2.append(((e, a), planner.action_request(d, c["menu"])))
         tokens += self._ask(stage2, ctx, "action")
         # Parse, re-ask the failures once, then fall back.

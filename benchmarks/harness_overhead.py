@@ -2,7 +2,8 @@
 
     python benchmarks/harness_overhead.py --batch 1024 --rounds 30
 
-1. decisions/s of the whole loop (render, parse, step) with a scripted backend that answers at once;
+1. decisions/s of the whole loop (render, parse, step) with a scripted backend that answers at once, with
+   the prompts written in this process and with a render worker (side by side);
 2. the `hf` backend on a tiny model: batched generation against one-by-one, at batch 64.
 Prints tables and writes JSON.
 """
@@ -24,35 +25,51 @@ def scripted_answer(request):
     return m.group(1) if m else "A"
 
 
-def harness_rate(batch: int, rounds: int, lanes: int | None = None) -> dict:
+def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("here", "pool")) -> list[dict]:
     """`rounds` rounds of the harness's own loop (`Harness._rounds`: render, parse, trace, step, write
-    finished episodes), after one round of warm-up (compiling). A round is one pass over all lanes."""
+    finished episodes), after one round of warm-up (compiling), for each mode: prompts written in this
+    process (`here`) or partly by a render worker (`pool`, jaxworld.text.pool). The modes' loops run the
+    same episodes side by side, round by round in turns, each round timed up to the end of its step (so that
+    one loop's step does not run beside the other's rendering). A round is one pass over all lanes."""
+    import contextlib
+
     import jax
 
     from agents.harness import Harness
     from agents.llm.scripted import ScriptedBackend
     from jaxworld import episodes
+    from jaxworld.text.pool import RenderPool
 
-    with tempfile.TemporaryDirectory() as out:
-        cfg = {"name": "overhead", "split": "train", "episodes": batch, "batch_size": batch, "style": "full",
-               "agents": [{"planner": "react", "backend": "s"}], "output": out, "trace_prompts": False}
-        h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)}, lanes=lanes)
-        with open(os.path.join(out, "traces.jsonl"), "w") as shard:
+    with tempfile.TemporaryDirectory() as out, contextlib.ExitStack() as stack:
+        runs = []
+        for mode in modes:
+            pool = stack.enter_context(RenderPool()) if mode == "pool" else None
+            cfg = {"name": "overhead", "split": "train", "episodes": batch, "batch_size": batch, "style": "full",
+                   "agents": [{"planner": "react", "backend": "s"}], "output": os.path.join(out, mode),
+                   "trace_prompts": False}
+            h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)}, lanes=lanes, render_pool=pool)
+            os.makedirs(cfg["output"])
+            shard = stack.enter_context(open(os.path.join(cfg["output"], "traces.jsonl"), "w"))
             loop = h._rounds(episodes.split_ids("train", batch), shard)
+            stack.callback(loop.close)
             next(loop)  # warm-up: the first round compiles the step
             for _ in range(len(h._lanes) - 1):
                 next(loop)
             for lane in h._lanes:  # compile what closing a step uses
                 jax.block_until_ready((h._outcomes(lane.state), h._batch_metrics(lane.state)))
-            t0, decided = time.perf_counter(), 0
-            for _ in range(rounds * len(h._lanes)):
-                decided += next(loop)
-            jax.block_until_ready([lane.state for lane in h._lanes])
-            seconds = time.perf_counter() - t0
-            n_lanes = len(h._lanes)
-            loop.close()
-    return {"batch": batch, "rounds": rounds, "lanes": n_lanes, "decisions": decided, "seconds": seconds,
-            "decisions_per_s": decided / seconds}
+            runs.append({"mode": mode, "h": h, "loop": loop, "decisions": 0, "seconds": 0.0,
+                         "worker_share": pool.share if pool else 0.0})
+        for r in range(rounds):
+            for run in runs[r % len(runs):] + runs[:r % len(runs)]:
+                h = run["h"]
+                t0 = time.perf_counter()
+                for _ in range(len(h._lanes)):
+                    run["decisions"] += next(run["loop"])
+                jax.block_until_ready([lane.state for lane in h._lanes])
+                run["seconds"] += time.perf_counter() - t0
+    return [{"mode": run["mode"], "worker_share": run["worker_share"], "batch": batch, "rounds": rounds,
+             "lanes": len(run["h"]._lanes), "decisions": run["decisions"], "seconds": run["seconds"],
+             "decisions_per_s": run["decisions"] / run["seconds"]} for run in runs]
 
 
 def hf_speedup(batch: int, max_tokens: int) -> dict:
@@ -90,9 +107,11 @@ def main() -> None:
     ap.add_argument("--max-tokens", type=int, default=32)
     ap.add_argument("--json", default="benchmarks/results/harness_overhead.json")
     args = ap.parse_args()
-    h = harness_rate(args.batch, args.rounds, args.lanes)
-    print("| batch | lanes | rounds | decisions | decisions/s |\n|---|---|---|---|---|")
-    print(f"| {h['batch']} | {h['lanes']} | {h['rounds']} | {h['decisions']} | {h['decisions_per_s']:,.0f} |")
+    rates = harness_rates(args.batch, args.rounds, args.lanes)
+    print("| mode | batch | lanes | rounds | decisions | decisions/s |\n|---|---|---|---|---|---|")
+    for h in rates:
+        print(f"| {h['mode']} | {h['batch']} | {h['lanes']} | {h['rounds']} | {h['decisions']} | "
+              f"{h['decisions_per_s']:,.0f} |")
     g = hf_speedup(args.hf_batch, args.max_tokens)
     print("| hf batch | new tokens | batched (s) | one by one (s) | speedup | same outputs |\n|---|---|---|---|---|---|")
     print(f"| {g['batch']} | {g['max_tokens']} | {g['batched_s']:.2f} | {g['one_by_one_s']:.2f} | "
@@ -100,7 +119,7 @@ def main() -> None:
     os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
     with open(args.json, "w") as f:
         json.dump({"machine": platform.machine(), "cpus": os.cpu_count(), "date": time.strftime("%Y-%m-%d"),
-                   "harness": h, "hf": g}, f, indent=1)
+                   "harness": rates, "hf": g}, f, indent=1)
     print(f"wrote {args.json}")
 
 

@@ -308,6 +308,24 @@ def test_lanes_give_the_same_traces(tmp_path):
     assert records(3) == one  # unequal lanes: the last has an idle row
 
 
+@pytest.mark.parametrize("planner, style", [("coela", "compact"), ("roco", "full")])
+def test_a_render_pool_gives_the_same_traces(tmp_path, planner, style):
+    """A worker writing part of each round's prompts (message stages included) changes no record."""
+    from jaxworld.text.pool import RenderPool
+
+    def records(pool, name):
+        out = tmp_path / name
+        cfg = config(tmp_path, planner, episodes=4, batch_size=4, output=str(out), trace_prompts=True, style=style)
+        results = Harness(cfg, {"m": ScriptedBackend(smart)}, render_pool=pool).run(progress=False)
+        recs = [json.loads(line) for f in sorted(out.glob("traces-*.jsonl")) for line in open(f)]
+        return results["summary"], sorted(recs, key=lambda r: r["episode_id"])
+
+    here = records(None, "here")
+    assert sum(len(r["decisions"]) for r in here[1]) > 20
+    with RenderPool(share=0.5) as pool:
+        assert records(pool, "pool") == here
+
+
 def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, monkeypatch):
     """Episodes beyond the batch refill the slots of finished ones with fixed shapes: a run compiles each of
     its functions once, however many episodes finish together (slicing that many rows compiled anew for

@@ -225,7 +225,20 @@ class HostBatch:
         got = jax.device_get({f: getattr(state, f) for f in FIELDS})
         if not batched:
             got = {k: np.asarray(v)[None] for k, v in got.items()}
-        self.arrays = {k: np.asarray(v) for k, v in got.items()}
+        self._setup({k: np.asarray(v) for k, v in got.items()}, params)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], params: T.Params) -> HostBatch:
+        """A HostBatch of numpy arrays already on the host (the FIELDS of a batched state)."""
+        missing = sorted(set(FIELDS) - set(arrays))
+        if missing:
+            raise ValueError(f"arrays lack the fields {', '.join(missing)}")
+        self = cls.__new__(cls)
+        self._setup({k: arrays[k] for k in FIELDS}, params)
+        return self
+
+    def _setup(self, arrays: dict[str, np.ndarray], params: T.Params) -> None:
+        self.arrays = arrays
         self.params = params
         self.size = int(self.arrays["frame"].shape[0])
         self._cache: dict[int, Episode] = {}

@@ -45,6 +45,8 @@ def _letter(i: int) -> str:
 
 
 _LETTERS = [_letter(i) for i in range(128)]
+# The longest menu: the other rooms and explore, every object, two put-ins, transport and a message.
+assert T.MAX_ROOMS + T.NUM_OBJECTS + 4 <= len(_LETTERS), "a menu could outrun its table of letters"
 
 
 def letters(n: int) -> list[str]:
@@ -60,65 +62,85 @@ def object_label(ep: dict, o: int) -> str:
     return ep["obj_labels"][o]
 
 
-_EXPLORE = Command(T.Skill.EXPLORE)
 _TRANSPORT = ("transport objects I'm holding to the bed", Command(T.Skill.TRANSPORT), (), False)
 _OPEN_MESSAGE = (f"{MESSAGE_PREFIX} <your message>", Command(T.Skill.SEND_MESSAGE), (), True)
+_EXPLORE = Command(T.Skill.EXPLORE)
 
 
-def _option(st: StaticText, key: tuple[int, int, int, int]) -> Option:
-    """The option at menu position `pos` for one command of this episode (every option but a written message)."""
-    pos, skill, arg0, arg1 = key
-    rooms, labels = st.room_labels, st.obj_labels
-    if skill == T.Skill.GO_TO:
-        entry = (f"go to {rooms[arg0]}", Command(T.Skill.GO_TO, arg0), (rooms[arg0],), False)
-    elif skill == T.Skill.EXPLORE:
-        entry = (f"explore current room {rooms[arg0]}", _EXPLORE, (), False)
-    elif skill == T.Skill.GRASP_TARGET:
-        entry = (f"go grasp target object {labels[arg0]}", Command(T.Skill.GRASP_TARGET, arg0), (labels[arg0],), False)
-    elif skill == T.Skill.GRASP_CONTAINER:
-        entry = (f"go grasp container {labels[arg0]}", Command(T.Skill.GRASP_CONTAINER, arg0), (labels[arg0],), False)
-    elif skill == T.Skill.PUT_IN:
-        lt, lc = labels[arg0], labels[arg1]
-        entry = (f"put {lt} into the container {lc}", Command(T.Skill.PUT_IN, arg0, arg1), (lt, lc), False)
-    elif skill == T.Skill.TRANSPORT:
-        entry = _TRANSPORT
-    else:  # the open send-message option
-        entry = _OPEN_MESSAGE
-    return Option(_letter_at(pos), *entry)
+# What an option says and does, without its letter: (text, command, mentions, open_message), memoised per
+# episode (StaticText.memos) and keyed by the object or room it names.
+def _go_to(st: StaticText, r: int) -> tuple:
+    room = st.room_labels[r]
+    return f"go to {room}", Command(T.Skill.GO_TO, r), (room,), False
+
+
+def _explore(st: StaticText, r: int) -> tuple:
+    return f"explore current room {st.room_labels[r]}", _EXPLORE, (), False
+
+
+def _grasp_target(st: StaticText, o: int) -> tuple:
+    label = st.obj_labels[o]
+    return f"go grasp target object {label}", Command(T.Skill.GRASP_TARGET, o), (label,), False
+
+
+def _grasp_container(st: StaticText, o: int) -> tuple:
+    label = st.obj_labels[o]
+    return f"go grasp container {label}", Command(T.Skill.GRASP_CONTAINER, o), (label,), False
+
+
+def _put_in(st: StaticText, key: tuple[int, int]) -> tuple:
+    target, container = key
+    lt, lc = st.obj_labels[target], st.obj_labels[container]
+    return f"put {lt} into the container {lc}", Command(T.Skill.PUT_IN, target, container), (lt, lc), False
 
 
 def _letter_at(i: int) -> str:
     return _LETTERS[i] if i < len(_LETTERS) else _letter(i)
 
 
-# Blocks of options, memoised per episode (StaticText.memos), as are the options themselves: the same
-# objects serve every round and every agent whose menu has that block at that position, so that a menu
-# costs a few look-ups and allocates almost nothing.
-def _block(st: StaticText, start: int, commands) -> tuple[Option, ...]:
-    option = st.memos[_option]
-    return tuple([option[pos, skill, arg0, arg1] for pos, (skill, arg0, arg1) in enumerate(commands, start)])
+_new = tuple.__new__  # Option(...) through its generated __new__ costs twice as much
 
 
-def _room_block(st: StaticText, here: int) -> tuple[Option, ...]:
+def _options(start: int, entries: list[tuple]) -> tuple[tuple[Option, ...], str]:
+    """Options lettered from position `start`, one per (text, command, mentions, open_message) entry, and
+    their lines as a prompt shows them."""
+    options = tuple([_new(Option, (letter, text, command, mentions, open_message))
+                     for letter, (text, command, mentions, open_message) in zip(_LETTERS[start:], entries)])
+    return options, "\n".join([f"{o.letter}. {o.text}" for o in options])
+
+
+# Blocks of options with their lines, memoised per episode under exactly what they depend on (their first
+# position included, for the letters): the same objects serve every round and every agent whose menu has
+# that block there, so that a menu costs a few look-ups and allocates almost nothing, and its lines are a
+# join of a few strings (formatting every line of every prompt anew read each option's text, which is out
+# of the CPU caches after a step). A block built anew takes its
+# entries from the memos above (a few us; building every option afresh cost three times as much).
+def _room_block(st: StaticText, here: int) -> tuple[tuple[Option, ...], str]:
     """Go to every other room, then explore this one: always the head of the menu (letters from A)."""
-    return _block(st, 0, [(T.Skill.GO_TO, r, 0) for r in st.valid_rooms if r != here] + [(T.Skill.EXPLORE, here, 0)])
+    go_to = st.memos[_go_to]
+    return _options(0, [go_to[r] for r in st.valid_rooms if r != here] + [st.memos[_explore][here]])
 
 
-def _grasp_block(st: StaticText, key: tuple[int, int, int]) -> tuple[Option, ...]:
+def _grasp_block(st: StaticText, key: tuple[int, int, int]) -> tuple[tuple[Option, ...], str]:
     """Grasp the known targets, then the known containers, lying on the floor (bit masks), from `start`."""
     start, targets, containers = key
-    return _block(st, start, [(T.Skill.GRASP_TARGET, o, 0) for o in BITS[targets]]
-                  + [(T.Skill.GRASP_CONTAINER, o, 0) for o in BITS[containers]])
+    target, container = st.memos[_grasp_target], st.memos[_grasp_container]
+    return _options(start, [target[o] for o in BITS[targets]] + [container[o] for o in BITS[containers]])
 
 
-def _hold_block(st: StaticText, key: tuple[int, int, int, bool, bool]) -> tuple[Option, ...]:
+def _hold_block(st: StaticText, key: tuple[int, int, int, bool, bool]) -> tuple[tuple[Option, ...], str]:
     """Put each held target into each held container with room left (`fits`), then transport."""
     start, hands, fits = key[0], key[1:3], key[3:5]
     is_cont = st.container_mask
     held_targets = [h for h in hands if h >= 0 and not is_cont >> h & 1]
-    commands = [(T.Skill.PUT_IN, t, c) for c, fit in zip(hands, fits) if c >= 0 and is_cont >> c & 1 and fit
-                for t in held_targets]
-    return _block(st, start, commands + [(T.Skill.TRANSPORT, 0, 0)])
+    put_in = st.memos[_put_in]
+    entries = [put_in[t, c] for c, fit in zip(hands, fits) if c >= 0 and is_cont >> c & 1 and fit
+               for t in held_targets]
+    return _options(start, entries + [_TRANSPORT])
+
+
+def _open_message(st: StaticText, pos: int) -> Option:
+    return Option(_letter_at(pos), *_OPEN_MESSAGE)
 
 
 def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None = None) -> list[Option]:
@@ -128,23 +150,38 @@ def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None
     `message`: the text of the send-message option (CoELA writes it first); None leaves the option open,
     so that the answer itself carries the text (`send a message: ...`).
     """
+    return build_menu_with_lines(ep, a, allow_message, message)[0]
+
+
+def build_menu_with_lines(ep: dict, a: int, allow_message: bool = True, message: str | None = None
+                          ) -> tuple[list[Option], str]:
+    """build_menu, and the menu's lines as the prompt shows them (`A. ...` one per line; see
+    render.render_body for a prompt without them)."""
     st = ep["static"]
     memos = st.memos
     here, _, _, hand0, hand1, inside0, inside1, targets, containers = ep.record(a)[:9]  # host.HEAD
-    menu = list(memos[_room_block][here])
+    options, lines = memos[_room_block][here]
+    menu, texts = list(options), [lines]
     free = (hand0 == -1) + (hand1 == -1)
     if free:
-        menu += memos[_grasp_block][len(menu), targets, containers]
+        options, lines = memos[_grasp_block][len(menu), targets, containers]
+        if options:
+            menu += options
+            texts.append(lines)
     if free < 2:
         cap = T.CONTAINER_CAPACITY
-        menu += memos[_hold_block][len(menu), hand0, hand1, inside0.bit_count() < cap, inside1.bit_count() < cap]
+        options, lines = memos[_hold_block][len(menu), hand0, hand1, inside0.bit_count() < cap,
+                                            inside1.bit_count() < cap]
+        menu += options
+        texts.append(lines)
     if allow_message:
         if message is None:
-            menu.append(memos[_option][len(menu), T.Skill.SEND_MESSAGE, 0, 0])
+            option = memos[_open_message][len(menu)]
         else:
-            menu.append(Option(_letter_at(len(menu)), f"{MESSAGE_PREFIX} {message}",
-                               Command(T.Skill.SEND_MESSAGE, text=message)))
-    return menu
+            option = Option(_letter_at(len(menu)), f"{MESSAGE_PREFIX} {message}", Command(T.Skill.SEND_MESSAGE, text=message))
+        menu.append(option)
+        texts.append(f"{option.letter}. {option.text}")
+    return menu, "\n".join(texts)
 
 
 def command_arrays(commands: dict[tuple[int, ...], Command], shape: tuple[int, ...], params: T.Params) -> T.Action:

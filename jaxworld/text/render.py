@@ -153,7 +153,8 @@ def _seen(st: StaticText, rec: list[int], b: int) -> tuple[int, int, list[str]]:
     return frame, room, [st.obj_labels[h] for h in hands if h >= 0]
 
 
-def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
+def _full_lines(ep: dict, a: int, params: T.Params) -> list[str]:
+    """The lines of the full style, up to the heading of the menu."""
     st, rec = ep["static"], ep.record(a)
     rooms = st.room_labels
     here, frame, msg_count, _, _, _, _, _, _, delivered, _ = rec[:STATUS]
@@ -198,11 +199,11 @@ def render_full(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
     lines += ["", "Previous actions:"]
     lines += _history_lines(st, rec, True, T.HISTORY_LEN) or ["(none)"]
     lines += ["", "Available actions:"]
-    lines += [f"{o.letter}. {o.text}" for o in menu]  # (Option.line, inlined: the hot loop)
-    return "\n".join(lines)
+    return lines
 
 
-def render_compact(ep: dict, a: int, params: T.Params, menu: list[Option]) -> str:
+def _compact_lines(ep: dict, a: int, params: T.Params) -> list[str]:
+    """The lines of the compact style, up to the heading of the menu."""
     st, rec = ep["static"], ep.record(a)
     rooms = st.room_labels
     here, frame, msg_count, _, _, _, _, _, _, delivered, _ = rec[:STATUS]
@@ -228,14 +229,37 @@ def render_compact(ep: dict, a: int, params: T.Params, menu: list[Option]) -> st
     lines.append("msgs: " + (" | ".join([f"{_name(s)}@{f}: {t}" for s, f, t in talk]) or "-"))
     lines.append("acts: " + ("; ".join(_history_lines(st, rec, False, 5)) or "-"))
     lines.append("options:")
-    lines += [f"{o.letter}. {o.text}" for o in menu]  # (Option.line, inlined: the hot loop)
-    return "\n".join(lines)
+    return lines
+
+
+_LINES = {"full": _full_lines, "compact": _compact_lines}
+
+
+def _style_lines(style: str):
+    lines = _LINES.get(style)
+    if lines is None:
+        raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(STYLES)}")
+    return lines
 
 
 def render(ep: dict, a: int, params: T.Params, menu: list[Option], style: str = "full") -> str:
     """The text observation of agent `a`, ending with its menu."""
-    if style == "full":
-        return render_full(ep, a, params, menu)
-    if style == "compact":
-        return render_compact(ep, a, params, menu)
-    raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(STYLES)}")
+    lines = _style_lines(style)(ep, a, params)
+    lines += [f"{o.letter}. {o.text}" for o in menu]  # (Option.line, inlined: the hot loop)
+    return "\n".join(lines)
+
+
+def render_body(ep: dict, a: int, params: T.Params, style: str = "full") -> str:
+    """The text observation of agent `a` without its menu's lines: `with_menu(render_body(...), menu)` is
+    `render(..., menu, ...)`. (A render worker writes bodies while this process builds the menus.)"""
+    return "\n".join(_style_lines(style)(ep, a, params))
+
+
+def with_menu(body: str, menu: list[Option]) -> str:
+    """A body of render_body followed by the lines of its menu."""
+    return with_lines(body, "\n".join([f"{o.letter}. {o.text}" for o in menu]))
+
+
+def with_lines(body: str, menu_lines: str) -> str:
+    """A body of render_body followed by menu lines (menu.build_menu_with_lines)."""
+    return body + "\n" + menu_lines if menu_lines else body

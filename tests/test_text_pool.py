@@ -1,0 +1,109 @@
+"""The render worker: the same prompts as rendering in this process, and clear errors when it fails."""
+
+import jax
+import numpy as np
+import pytest
+
+from conftest import PARAMS, one_spec
+from jaxworld import dynamics, episodes
+from jaxworld import types as T
+from jaxworld.text import host as H
+from jaxworld.text import render as R
+from jaxworld.text.menu import build_menu, build_menu_with_lines
+from jaxworld.text.pool import RenderPool
+from jaxworld.text.round import render_round
+from test_text import _advance
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with RenderPool() as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def states(world):
+    specs = episodes.specs(episodes.split_ids("test", 8))
+    out = [_advance()(specs, n) for n in (0, 5, 40)]
+    # A batch where every agent has sent a message, so that the dialogue (and the message bytes) are read.
+    act = dynamics.make_action(PARAMS, T.Skill.SEND_MESSAGE, text="I take <Kitchen> (2000); you go")
+    acts = jax.tree.map(lambda x: np.broadcast_to(x, (8,) + x.shape), act)
+    out.append(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, PARAMS))(out[1], acts))
+    return out
+
+
+def _same(a, b):
+    assert [(p.episode, p.agent) for p in a] == [(p.episode, p.agent) for p in b]
+    assert [p.menu for p in a] == [p.menu for p in b]
+    assert [p.text for p in a] == [p.text for p in b]
+
+
+@pytest.mark.parametrize("share", [1.0, 0.5, 0.0])
+@pytest.mark.parametrize("style", R.STYLES)
+def test_pool_prompts_equal_rendering_here(pool, states, share, style):
+    assert H.HostBatch(states[-1], PARAMS).arrays["msg_count"].all()
+    pool.share = share
+    for s in states:
+        for allow, messages in ((True, None), (False, None), (True, {(1, 0): "meet me at the bed"})):
+            host, here = render_round(s, PARAMS, style, allow, messages)
+            assert here, "a round without deciding agents tests nothing"
+            for p in here:  # the round's own path (menu lines from its blocks) says what render says
+                ep = host.episode(p.episode)
+                menu = build_menu(ep, p.agent, allow, (messages or {}).get((p.episode, p.agent)))
+                assert (p.menu, p.text) == (menu, R.render(ep, p.agent, PARAMS, menu, style))
+            _same(here, render_round(s, PARAMS, style, allow, messages, pool=pool)[1])
+    assert "I take <Kitchen> (2000); you go" in here[0].text
+
+
+def test_pool_errors_name_what_is_wrong(pool, states):
+    arrays = H.HostBatch(states[0], PARAMS).arrays
+    with pytest.raises(ValueError, match="allowed: full, compact"):
+        pool.submit(arrays, PARAMS, [(0, 0)], "fancy")
+    with pytest.raises(RuntimeError, match="no round in flight"):
+        pool.collect()
+    pool.submit(arrays, PARAMS, [(0, 0)], "full")
+    with pytest.raises(RuntimeError, match="already has a round in flight"):
+        pool.submit(arrays, PARAMS, [(0, 0)], "full")
+    assert pool.collect()[0] == R.render_body(H.HostBatch(states[0], PARAMS).episode(0), 0, PARAMS, "full")
+    with pytest.raises(ValueError, match="share must lie in"):
+        RenderPool(share=1.5)
+    # A failure inside the worker comes back with its traceback, and the worker goes on.
+    bad = dict(arrays, hist_count=arrays["hist_count"][:, :1])
+    pool.submit(bad, PARAMS, [(0, 1)], "full")
+    with pytest.raises(RuntimeError, match="render worker failed:\n.*Traceback"):
+        pool.collect()
+    pool.submit(arrays, PARAMS, [(0, 1)], "compact")
+    assert pool.collect()[0].startswith("goal: Transport")
+
+
+def test_a_dead_worker_is_reported_and_the_pool_closed(states):
+    arrays = H.HostBatch(states[0], PARAMS).arrays
+    p = RenderPool()
+    p._proc.kill()
+    p._proc.wait()
+    with pytest.raises(RuntimeError, match="render worker is gone"):
+        p.submit(arrays, PARAMS, [(0, 0)], "full")
+        p.collect()
+    assert p.closed
+    with pytest.raises(RuntimeError, match="closed"):
+        p.submit(arrays, PARAMS, [(0, 0)], "full")
+    p.close()  # idempotent
+
+
+def test_render_body_with_menu_is_render(world):
+    s = world["reset"](one_spec("tw0-f04-p4024377-l0-enough-food"))
+    ep = H.HostBatch(s, PARAMS, batched=False).episode(0)
+    for style in R.STYLES:
+        for menu in (build_menu(ep, 0), []):
+            assert R.with_menu(R.render_body(ep, 0, PARAMS, style), menu) == R.render(ep, 0, PARAMS, menu, style)
+
+
+def test_menu_lines_are_the_lines_of_the_menu(states):
+    for s in states:
+        hb = H.HostBatch(s, PARAMS)
+        for e in range(hb.size):
+            for a in range(PARAMS.num_agents):
+                for allow, message in ((True, None), (False, None), (True, "hi")):
+                    menu, lines = build_menu_with_lines(hb.episode(e), a, allow, message)
+                    assert menu == build_menu(hb.episode(e), a, allow, message)
+                    assert lines == "\n".join(o.line() for o in menu)
