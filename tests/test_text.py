@@ -177,6 +177,30 @@ def test_dialogue_is_rendered_with_sender(world):
     assert "send a message" in text
 
 
+def test_held_containers_say_what_is_in_them(hosts):
+    """A held container is `with ... in it` or `(empty)`; a held target neither."""
+    seen = set()
+    for hb in hosts:
+        for e in range(hb.size):
+            ep = hb.episode(e)
+            for a in range(PARAMS.num_agents):
+                text = R.render(ep, a, PARAMS, [], "full")
+                for side, h in zip(("left", "right"), ep["hands"][a]):
+                    if h < 0:
+                        continue
+                    label = ep["obj_labels"][h]
+                    inside = [ep["obj_labels"][o] for o in range(T.NUM_OBJECTS) if ep["obj_in"][o] == h]
+                    if not ep["obj_is_container"][h]:
+                        kind, said = "target", f"{label} in my {side} hand"
+                    elif inside:
+                        kind, said = "full", f"{label} with {', '.join(inside)} in it in my {side} hand"
+                    else:
+                        kind, said = "empty", f"{label} (empty) in my {side} hand"
+                    assert said in text
+                    seen.add(kind)
+    assert seen == {"target", "full", "empty"}, seen
+
+
 def test_letters():
     assert M.letters(3) == ["A", "B", "C"]
     assert M.letters(28)[-2:] == ["AA", "AB"]

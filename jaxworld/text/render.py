@@ -171,12 +171,12 @@ def _full_lines(ep: dict, a: int, params: T.Params) -> list[str]:
            if delivered else "As far as I know nothing has been delivered yet."),
     ]
     hand_text = []
-    for side, item in zip(("left", "right"), _held(st, rec)):
+    for side, h, item in zip(("left", "right"), rec[_HANDS:_HANDS + 2], _held(st, rec)):
         if item is None:
             hand_text.append(f"nothing in my {side} hand")
         else:
             label, inside = item
-            extra = f" with {', '.join(inside)} in it" if inside else (" (empty)" if "container" in label else "")
+            extra = f" with {', '.join(inside)} in it" if inside else (" (empty)" if st.container_mask >> h & 1 else "")
             hand_text.append(f"{label}{extra} in my {side} hand")
     lines.append("I hold " + " and ".join(hand_text) + ".")
     lines.append(f"I am in {rooms[here]}, which I have {_STATUS_FULL[status[here]]}; "
