@@ -47,7 +47,9 @@ class RenderPool:
             raise ValueError(f"share must lie in [0, 1] (the fraction of a round's texts the worker writes), got {share!r}")
         self.share = share
         ours, theirs = socket.socketpair()
-        env = dict(os.environ, JAX_PLATFORMS="cpu")  # the worker never runs JAX; keep it off accelerators
+        # The worker imports what this process imports (a checkout on sys.path, not installed, included), and
+        # never runs JAX: keep it off accelerators.
+        env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.pathsep.join(p or os.getcwd() for p in sys.path))
         self._proc = subprocess.Popen([sys.executable, "-m", "jaxworld.text.pool", str(theirs.fileno())],
                                       pass_fds=(theirs.fileno(),), env=env)
         theirs.close()
