@@ -58,7 +58,7 @@ def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("her
             for lane in h._lanes:  # compile what closing a step uses
                 jax.block_until_ready((h._outcomes(lane.state), h._batch_metrics(lane.state)))
             runs.append({"mode": mode, "h": h, "loop": loop, "decisions": 0, "seconds": 0.0,
-                         "worker_share": pool.share if pool else 0.0})
+                         "worker_share": pool.share if pool else 0.0, "lanes": len(h._lanes)})
         for r in range(rounds):
             for run in runs[r % len(runs):] + runs[:r % len(runs)]:
                 h = run["h"]
@@ -68,7 +68,7 @@ def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("her
                 jax.block_until_ready([lane.state for lane in h._lanes])
                 run["seconds"] += time.perf_counter() - t0
     return [{"mode": run["mode"], "worker_share": run["worker_share"], "batch": batch, "rounds": rounds,
-             "lanes": len(run["h"]._lanes), "decisions": run["decisions"], "seconds": run["seconds"],
+             "lanes": run["lanes"], "decisions": run["decisions"], "seconds": run["seconds"],
              "decisions_per_s": run["decisions"] / run["seconds"]} for run in runs]
 
 
