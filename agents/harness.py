@@ -275,17 +275,9 @@ class Harness:
         return {"episode_id": eid, "decisions": [], "count": [0] * A, "last": [None] * A, "llm_calls": 0,
                 "tokens": 0, "parse_failures": 0}
 
-    def _decide(self, host: HostBatch, deciding: np.ndarray, traces: list[dict],
-                commands: dict[tuple[int, int], Command], truth: "_Truth") -> int:
-        """Fill `commands` for the deciding LLM seats of every episode; returns tokens used."""
-        pairs = [(int(e), int(a)) for e, a in zip(*deciding.nonzero()) if self.seat_of(int(a)) in self.planners]
-        if not pairs:
-            return 0
-        tokens = 0
-        pool = self.render_pool
-        split = round(len(pairs) * pool.share) if pool is not None else 0
-        if split:  # the worker writes these bodies while this process builds the menus (as text.round.render_round)
-            pool.submit(host.arrays, self.params, pairs[:split], self.style)
+    def _prompts(self, host: HostBatch, pairs: list[tuple[int, int]], traces: list[dict], truth: "_Truth",
+                 pool: RenderPool | None, split: int) -> dict:
+        """Each deciding pair's menu, prompt body and first Decision (the worker's bodies for pairs[:split])."""
         with no_gc_pauses():
             host.prefetch({e for e, _ in pairs})
             ctx = {}
@@ -306,6 +298,25 @@ class Harness:
                 c["decision"] = Decision(tr["episode_id"], a, index, with_lines(body, c["lines"]),
                                          _seed(self.config["seed"], tr["episode_id"], a, index))
                 self._close_previous(tr, truth, e, a)
+        return ctx
+
+    def _decide(self, host: HostBatch, deciding: np.ndarray, traces: list[dict],
+                commands: dict[tuple[int, int], Command], truth: "_Truth") -> int:
+        """Fill `commands` for the deciding LLM seats of every episode; returns tokens used."""
+        pairs = [(int(e), int(a)) for e, a in zip(*deciding.nonzero()) if self.seat_of(int(a)) in self.planners]
+        if not pairs:
+            return 0
+        tokens = 0
+        pool = self.render_pool
+        split = round(len(pairs) * pool.share) if pool is not None else 0
+        if split:  # the worker writes these bodies while this process builds the menus (as text.round.render_round)
+            pool.submit(host.arrays, self.params, pairs[:split], self.style)
+        try:
+            ctx = self._prompts(host, pairs, traces, truth, pool, split)
+        except BaseException:
+            if split:
+                pool.discard()  # a failed round leaves nothing in flight: the pool serves the next one
+            raise
         # Stage 1: messages (CoELA, RoCo's opening dialogue).
         stage1 = [(k, c["planner"].message_request(c["decision"])) for k, c in ctx.items()]
         stage1 = [(k, r) for k, r in stage1 if r is not None]

@@ -107,3 +107,18 @@ def test_menu_lines_are_the_lines_of_the_menu(states):
                     menu, lines = build_menu_with_lines(hb.episode(e), a, allow, message)
                     assert menu == build_menu(hb.episode(e), a, allow, message)
                     assert lines == "\n".join(o.line() for o in menu)
+
+
+def test_a_failed_round_leaves_the_pool_ready(pool, states, monkeypatch):
+    import jaxworld.text.round as round_module
+
+    def fail(*args, **kwargs):
+        raise KeyError("a menu failed")
+
+    pool.share = 0.5
+    monkeypatch.setattr(round_module, "build_menu_with_lines", fail)
+    with pytest.raises(KeyError, match="a menu failed"):
+        render_round(states[0], PARAMS, pool=pool)
+    monkeypatch.undo()
+    _same(render_round(states[0], PARAMS)[1], render_round(states[0], PARAMS, pool=pool)[1])
+    assert not pool.closed

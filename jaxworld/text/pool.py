@@ -96,6 +96,9 @@ class RenderPool:
                 self._conn.send_bytes(b)
         except OSError as e:
             raise self._died(e) from e
+        except BaseException:  # e.g. KeyboardInterrupt half-way: the worker would read the rest as a new job
+            self.close()
+            raise
         self._params = params
         self._pending = True
 
@@ -108,9 +111,20 @@ class RenderPool:
             status, payload = pickle.loads(self._conn.recv_bytes(_MAX_REPLY))
         except (EOFError, OSError) as e:
             raise self._died(e) from e
+        except BaseException:  # interrupted half-way through the reply: the stream is out of step
+            self.close()
+            raise
         if status != "ok":
             raise RuntimeError(f"the render worker failed:\n{payload}")
         return payload
+
+    def discard(self) -> None:
+        """Drop the round in flight, if any: for a caller that failed between submit() and collect()."""
+        if self._pending and not self.closed:
+            try:
+                self.collect()
+            except RuntimeError:
+                pass
 
     def _died(self, cause: BaseException) -> RuntimeError:
         code = self._proc.poll()

@@ -35,14 +35,19 @@ def render_round(state: T.State, params: T.Params, style: str = "full", allow_me
     split = round(len(pairs) * pool.share) if pool is not None else 0
     if split:
         pool.submit(host.arrays, params, pairs[:split], style)
-    with no_gc_pauses():
-        host.prefetch(deciding.any(1).nonzero()[0])
-        # All menus, then all texts: each pass keeps its own code and memos in the CPU caches (1.1-1.3x with
-        # the other changes of BENCHMARKS' session 4, side by side).
-        menus = [build_menu_with_lines(host.episode(e), a, allow_message, messages.get((e, a))) for e, a in pairs]
-        texts = [with_lines(render_body(host.episode(e), a, params, style), lines)
-                 for (e, a), (_, lines) in zip(pairs[split:], menus[split:])]
+    try:
+        with no_gc_pauses():
+            host.prefetch(deciding.any(1).nonzero()[0])
+            # All menus, then all texts: each pass keeps its own code and memos in the CPU caches (1.1-1.3x
+            # with the other changes of BENCHMARKS' session 4, side by side).
+            menus = [build_menu_with_lines(host.episode(e), a, allow_message, messages.get((e, a))) for e, a in pairs]
+            texts = [with_lines(render_body(host.episode(e), a, params, style), lines)
+                     for (e, a), (_, lines) in zip(pairs[split:], menus[split:])]
+            if split:
+                texts[:0] = [with_lines(body, lines) for body, (_, lines) in zip(pool.collect(), menus)]
+            prompts = [Prompt(e, a, menu, text) for (e, a), (menu, _), text in zip(pairs, menus, texts)]
+    except BaseException:
         if split:
-            texts[:0] = [with_lines(body, lines) for body, (_, lines) in zip(pool.collect(), menus)]
-        prompts = [Prompt(e, a, menu, text) for (e, a), (menu, _), text in zip(pairs, menus, texts)]
+            pool.discard()  # a failed round leaves nothing in flight: the pool serves the next one
+        raise
     return host, prompts
