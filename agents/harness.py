@@ -18,6 +18,7 @@ import functools
 import glob
 import hashlib
 import json
+import logging
 import os
 import subprocess
 import time
@@ -39,6 +40,8 @@ from jaxworld.text.host import HostBatch, no_gc_pauses
 from jaxworld.text.menu import Command, build_menu, build_menu_with_lines, command_arrays
 from jaxworld.text.pool import RenderPool
 from jaxworld.text.render import render, render_body, with_lines
+
+log = logging.getLogger(__name__)
 
 TRACE_SCHEMA = 1
 REFILL_CHUNK = 64  # new episodes reset at once when finished ones leave their slots
@@ -275,6 +278,13 @@ class Harness:
         return {"episode_id": eid, "decisions": [], "count": [0] * A, "last": [None] * A, "llm_calls": 0,
                 "tokens": 0, "parse_failures": 0}
 
+    def _lose_render_pool(self, error: RuntimeError) -> int:
+        """A failed render worker costs no episode: the run goes on writing every prompt here (the same
+        texts). Returns the new split (0)."""
+        log.warning("the render worker failed; writing all prompts in this process from now on: %s", error)
+        self.render_pool = None
+        return 0
+
     def _prompts(self, host: HostBatch, pairs: list[tuple[int, int]], traces: list[dict], truth: "_Truth",
                  pool: RenderPool | None, split: int) -> dict:
         """Each deciding pair's menu, prompt body and first Decision (the worker's bodies for pairs[:split])."""
@@ -290,7 +300,11 @@ class Harness:
                 ctx[e, a] = {"ep": ep, "planner": planner, "menu": menu, "lines": lines, "staged": staged}
             bodies = [render_body(host.episode(e), a, self.params, self.style) for e, a in pairs[split:]]
             if split:
-                bodies[:0] = pool.collect()
+                try:
+                    bodies[:0] = pool.collect()
+                except RuntimeError as e:  # the same bodies, written here
+                    self._lose_render_pool(e)
+                    bodies[:0] = [render_body(host.episode(e), a, self.params, self.style) for e, a in pairs[:split]]
             for ((e, a), c), body in zip(ctx.items(), bodies):
                 tr = traces[e]
                 index = tr["count"][a]
@@ -308,9 +322,12 @@ class Harness:
             return 0
         tokens = 0
         pool = self.render_pool
-        split = round(len(pairs) * pool.share) if pool is not None else 0
+        split = pool.split(len(pairs)) if pool is not None else 0
         if split:  # the worker writes these bodies while this process builds the menus (as text.round.render_round)
-            pool.submit(host.arrays, self.params, pairs[:split], self.style)
+            try:
+                pool.submit(host.arrays, self.params, pairs[:split], self.style)
+            except RuntimeError as e:
+                split = self._lose_render_pool(e)
         try:
             ctx = self._prompts(host, pairs, traces, truth, pool, split)
         except BaseException:

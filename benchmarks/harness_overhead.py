@@ -29,7 +29,8 @@ def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("her
     """`rounds` rounds of the harness's own loop (`Harness._rounds`: render, parse, trace, step, write
     finished episodes), after one round of warm-up (compiling), for each mode: prompts written in this
     process (`here`) or partly by a render worker (`pool`, jaxworld.text.pool). The modes' loops run the
-    same episodes side by side, round by round in turns, each round timed up to the end of its step (so that
+    same episodes side by side, round by round in turns, each with its own caches of per-episode text (or
+    the second would find the menus the first built), each round timed up to the end of its step (so that
     one loop's step does not run beside the other's rendering). A round is one pass over all lanes."""
     import contextlib
 
@@ -38,14 +39,16 @@ def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("her
     from agents.harness import Harness
     from agents.llm.scripted import ScriptedBackend
     from jaxworld import episodes
+    from jaxworld.text import host as text_host
     from jaxworld.text.pool import RenderPool
 
     with tempfile.TemporaryDirectory() as out, contextlib.ExitStack() as stack:
         runs = []
-        for mode in modes:
+        for index, mode in enumerate(modes):
+            text_host._STATIC = cache = {}  # this loop's own StaticText cache
             pool = stack.enter_context(RenderPool()) if mode == "pool" else None
             cfg = {"name": "overhead", "split": "train", "episodes": batch, "batch_size": batch, "style": "full",
-                   "agents": [{"planner": "react", "backend": "s"}], "output": os.path.join(out, mode),
+                   "agents": [{"planner": "react", "backend": "s"}], "output": os.path.join(out, f"{index}-{mode}"),
                    "trace_prompts": False}
             h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)}, lanes=lanes, render_pool=pool)
             os.makedirs(cfg["output"])
@@ -57,11 +60,12 @@ def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("her
                 next(loop)
             for lane in h._lanes:  # compile what closing a step uses
                 jax.block_until_ready((h._outcomes(lane.state), h._batch_metrics(lane.state)))
-            runs.append({"mode": mode, "h": h, "loop": loop, "decisions": 0, "seconds": 0.0,
+            runs.append({"mode": mode, "h": h, "loop": loop, "cache": cache, "decisions": 0, "seconds": 0.0,
                          "worker_share": pool.share if pool else 0.0, "lanes": len(h._lanes)})
         for r in range(rounds):
             for run in runs[r % len(runs):] + runs[:r % len(runs)]:
                 h = run["h"]
+                text_host._STATIC = run["cache"]
                 t0 = time.perf_counter()
                 for _ in range(len(h._lanes)):
                     run["decisions"] += next(run["loop"])

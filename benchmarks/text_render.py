@@ -4,10 +4,11 @@
 
 Each round renders one state in one style (the styles take turns round by round) in each mode: in this
 process (`here`), and with a render worker writing part of the texts (`pool`, see jaxworld.text.pool).
-Every mode renders the same state just after its own step (the step is repeated for each, untimed, as the
-harness steps before it renders): a mode that ran second on a state, or on other rounds, would be measured
-on other conditions (measured: up to 0.9x against 1.2x for the same code). Building each episode's static
-text (once per episode and process) falls in the first round, which is not counted.
+Every mode renders the same state just after its own step (the step is run again from the same state for
+each mode, untimed, as the harness steps before it renders), with its own caches of per-episode text (a
+mode would otherwise find the menus the other built for that state: measured 1.2-1.8x for whichever went
+second), and the modes' order alternates every two rounds, so that each style sees both orders. Building
+each episode's static text (once per episode and process) falls in the first round, which is not counted.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ def main() -> None:
     from agents.heuristic import heuristic_policy
     from jaxworld import dynamics, episodes
     from jaxworld import types as T
+    from jaxworld.text import host as H
     from jaxworld.text import render as R
     from jaxworld.text.pool import RenderPool
     from jaxworld.text.round import render_round
@@ -45,10 +47,12 @@ def main() -> None:
     modes = ("here", "pool")
     stats = {(mode, style): {"prompts": 0, "chars": 0, "seconds": 0.0, "rounds": []}
              for mode in modes for style in R.STYLES}
+    caches = {mode: {} for mode in modes}  # each mode's own StaticText cache (text.host._STATIC)
     for i in range(args.rounds + 1):
         style = R.STYLES[i % len(R.STYLES)]
-        for mode in modes[i % 2:] + modes[:i % 2]:
+        for mode in modes if i // 2 % 2 == 0 else modes[::-1]:
             s = jax.block_until_ready(sud(prev))
+            H._STATIC = caches[mode]
             t0 = time.perf_counter()
             _, batch = render_round(s, params, style, pool=pool if mode == "pool" else None)
             dt = time.perf_counter() - t0

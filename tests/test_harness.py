@@ -309,7 +309,7 @@ def test_lanes_give_the_same_traces(tmp_path):
 
 
 @pytest.mark.parametrize("planner, style", [("coela", "compact"), ("roco", "full")])
-def test_a_render_pool_gives_the_same_traces(tmp_path, planner, style):
+def test_a_render_pool_gives_the_same_traces(tmp_path, planner, style, caplog):
     """A worker writing part of each round's prompts (message stages included) changes no record."""
     from jaxworld.text.pool import RenderPool
 
@@ -322,8 +322,21 @@ def test_a_render_pool_gives_the_same_traces(tmp_path, planner, style):
 
     here = records(None, "here")
     assert sum(len(r["decisions"]) for r in here[1]) > 20
-    with RenderPool(share=0.5) as pool:
+    with RenderPool(share=0.5, min_pairs=1) as pool:
         assert records(pool, "pool") == here
+    if planner == "coela":  # a worker that dies costs no episode: the run goes on without it
+        with RenderPool(share=0.5, min_pairs=1) as pool:
+            pool._proc.kill()
+            with caplog.at_level("WARNING", logger="agents.harness"):
+                assert records(pool, "dead_pool") == here
+            assert "the render worker failed" in caplog.text
+        with RenderPool(share=0.5, min_pairs=1) as pool:  # and one whose round fails after it was sent
+            def failed_round():
+                RenderPool.collect(pool)  # the worker's answer, thrown away
+                raise RuntimeError("the render worker failed:\nTraceback ...")
+
+            pool.collect = failed_round
+            assert records(pool, "failed_round") == here
 
 
 def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, monkeypatch):

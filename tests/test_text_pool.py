@@ -9,7 +9,7 @@ from jaxworld import dynamics, episodes
 from jaxworld import types as T
 from jaxworld.text import host as H
 from jaxworld.text import render as R
-from jaxworld.text.menu import build_menu, build_menu_with_lines
+from jaxworld.text.menu import build_menu, build_menu_with_lines, menu_lines
 from jaxworld.text.pool import RenderPool
 from jaxworld.text.round import render_round
 from test_text import _advance
@@ -17,7 +17,7 @@ from test_text import _advance
 
 @pytest.fixture(scope="module")
 def pool():
-    with RenderPool() as p:
+    with RenderPool(min_pairs=1) as p:  # these batches are small: the worker takes every round
         yield p
 
 
@@ -38,7 +38,7 @@ def _same(a, b):
     assert [p.text for p in a] == [p.text for p in b]
 
 
-@pytest.mark.parametrize("share", [1.0, 0.5, 0.0])
+@pytest.mark.parametrize("share", [1.0, 0.5, 0.25])
 @pytest.mark.parametrize("style", R.STYLES)
 def test_pool_prompts_equal_rendering_here(pool, states, share, style):
     assert H.HostBatch(states[-1], PARAMS).arrays["msg_count"].all()
@@ -67,6 +67,10 @@ def test_pool_errors_name_what_is_wrong(pool, states):
     assert pool.collect()[0] == R.render_body(H.HostBatch(states[0], PARAMS).episode(0), 0, PARAMS, "full")
     with pytest.raises(ValueError, match="share must lie in"):
         RenderPool(share=1.5)
+    with pytest.raises(ValueError, match="share must lie in"):
+        pool.share = 7
+    pool.submit(arrays, PARAMS, [], "full")  # a round without prompts
+    assert pool.collect() == []
     # A failure inside the worker comes back with its traceback, and the worker goes on.
     bad = dict(arrays, hist_count=arrays["hist_count"][:, :1])
     pool.submit(bad, PARAMS, [(0, 1)], "full")
@@ -90,14 +94,6 @@ def test_a_dead_worker_is_reported_and_the_pool_closed(states):
     p.close()  # idempotent
 
 
-def test_render_body_with_menu_is_render(world):
-    s = world["reset"](one_spec("tw0-f04-p4024377-l0-enough-food"))
-    ep = H.HostBatch(s, PARAMS, batched=False).episode(0)
-    for style in R.STYLES:
-        for menu in (build_menu(ep, 0), []):
-            assert R.with_menu(R.render_body(ep, 0, PARAMS, style), menu) == R.render(ep, 0, PARAMS, menu, style)
-
-
 def test_menu_lines_are_the_lines_of_the_menu(states):
     for s in states:
         hb = H.HostBatch(s, PARAMS)
@@ -106,7 +102,9 @@ def test_menu_lines_are_the_lines_of_the_menu(states):
                 for allow, message in ((True, None), (False, None), (True, "hi")):
                     menu, lines = build_menu_with_lines(hb.episode(e), a, allow, message)
                     assert menu == build_menu(hb.episode(e), a, allow, message)
-                    assert lines == "\n".join(o.line() for o in menu)
+                    assert lines == "\n".join(o.line() for o in menu) == menu_lines(menu)
+                    body = R.render_body(hb.episode(e), a, PARAMS, "full")
+                    assert R.render(hb.episode(e), a, PARAMS, menu, "full") == body + "\n" + lines
 
 
 def test_a_failed_round_leaves_the_pool_ready(pool, states, monkeypatch):
@@ -122,3 +120,41 @@ def test_a_failed_round_leaves_the_pool_ready(pool, states, monkeypatch):
     monkeypatch.undo()
     _same(render_round(states[0], PARAMS)[1], render_round(states[0], PARAMS, pool=pool)[1])
     assert not pool.closed
+
+
+def test_params_can_change_between_rounds(pool, states):
+    """The worker keeps the params it was sent last; a round with other params sends them again."""
+    pool.share = 1.0
+    other = T.Params(max_frames=1234, message_capacity=PARAMS.message_capacity)
+    for params in (PARAMS, other, other, PARAMS):
+        here = render_round(states[1], params, "full")[1]
+        _same(here, render_round(states[1], params, "full", pool=pool)[1])
+        assert f"of {params.max_frames} frames have passed" in here[0].text
+
+
+def test_small_rounds_are_written_here(states):
+    with RenderPool(share=0.5, min_pairs=64) as p:
+        assert p.split(100) == 0 and p.split(128) == 64
+        _same(render_round(states[0], PARAMS)[1], render_round(states[0], PARAMS, pool=p)[1])
+        assert not p._started  # nothing was sent
+
+
+def test_closing_with_a_round_in_flight_returns_at_once(states):
+    import time
+
+    arrays = H.HostBatch(states[2], PARAMS).arrays
+    p = RenderPool()
+    p.submit(arrays, PARAMS, [(e, a) for e in range(8) for a in range(2)], "full")
+    t0 = time.monotonic()
+    p.close()
+    assert p.closed and time.monotonic() - t0 < 5
+
+
+def test_a_worker_with_another_jaxworld_is_refused(states, monkeypatch):
+    import jaxworld
+
+    monkeypatch.setattr(jaxworld, "__file__", "/elsewhere/jaxworld/__init__.py")
+    p = RenderPool()
+    with pytest.raises(RuntimeError, match="imported jaxworld from"):
+        p.submit(H.HostBatch(states[0], PARAMS).arrays, PARAMS, [(0, 0)], "full")
+    assert p.closed

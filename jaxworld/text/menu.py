@@ -32,8 +32,13 @@ class Option(NamedTuple):
     open_message: bool = False  # a send-message entry whose text the answer must supply
 
     def line(self) -> str:
-        """The option as the menu shows it (render writes this format inline; tests compare both)."""
+        """The option as the menu shows it (menu_lines writes this format inline)."""
         return f"{self.letter}. {self.text}"
+
+
+def menu_lines(menu: list[Option]) -> str:
+    """The menu as a prompt shows it: one `A. ...` line per option (Option.line, inlined)."""
+    return "\n".join([f"{o.letter}. {o.text}" for o in menu])
 
 
 def _letter(i: int) -> str:
@@ -44,9 +49,7 @@ def _letter(i: int) -> str:
     return s
 
 
-_LETTERS = [_letter(i) for i in range(128)]
-# The longest menu: the other rooms and explore, every object, two put-ins, transport and a message.
-assert T.MAX_ROOMS + T.NUM_OBJECTS + 4 <= len(_LETTERS), "a menu could outrun its table of letters"
+_LETTERS = [_letter(i) for i in range(128)]  # menus are far shorter: rooms + objects + 3 at most
 
 
 def letters(n: int) -> list[str]:
@@ -104,9 +107,11 @@ _new = tuple.__new__  # Option(...) through its generated __new__ costs twice as
 def _options(start: int, entries: list[tuple]) -> tuple[tuple[Option, ...], str]:
     """Options lettered from position `start`, one per (text, command, mentions, open_message) entry, and
     their lines as a prompt shows them."""
+    end = start + len(entries)
+    letters = _LETTERS[start:end] if end <= len(_LETTERS) else [_letter(i) for i in range(start, end)]
     options = tuple([_new(Option, (letter, text, command, mentions, open_message))
-                     for letter, (text, command, mentions, open_message) in zip(_LETTERS[start:], entries)])
-    return options, "\n".join([f"{o.letter}. {o.text}" for o in options])
+                     for letter, (text, command, mentions, open_message) in zip(letters, entries)])
+    return options, menu_lines(options)
 
 
 # Blocks of options with their lines, memoised per episode under exactly what they depend on (their first
@@ -180,7 +185,7 @@ def build_menu_with_lines(ep: dict, a: int, allow_message: bool = True, message:
         else:
             option = Option(_letter_at(len(menu)), f"{MESSAGE_PREFIX} {message}", Command(T.Skill.SEND_MESSAGE, text=message))
         menu.append(option)
-        texts.append(f"{option.letter}. {option.text}")
+        texts.append(option.line())
     return menu, "\n".join(texts)
 
 

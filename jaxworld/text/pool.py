@@ -1,13 +1,16 @@
-"""A render worker: a second process writes the texts of a round while this one builds the menus.
+"""A render worker: a second process writes part of a round's texts while this one builds the menus.
 
-Rendering is pure Python, so one process uses one core. With a :class:`RenderPool`, `render_round` sends
-the round's host arrays to a worker process (raw bytes over a socket, no pickling of arrays), builds the
-menus itself meanwhile, and then joins each body the worker wrote with its menu's lines
-(`render.with_menu`): the same texts, byte for byte, as rendering in this process.
+Rendering is pure Python, so one process uses one core. With a :class:`RenderPool`, `render_round` (and
+the harness) send the arrays of the episodes a worker process is to write (raw bytes over a socket, no
+pickling of arrays), build every menu and the other bodies meanwhile, and then join each body the worker
+wrote with its menu's lines (`render.with_lines`): the same texts, byte for byte, as rendering in this
+process.
 
-The worker is a fresh interpreter (`python -m jaxworld.text.pool`), not a fork: forking a process that
-runs JAX is unsafe, and multiprocessing's spawn would import the caller's `__main__` again. It keeps its
-own per-episode caches, so that it pays for an episode's static text once, as this process does.
+The worker is a fresh interpreter (`python -P -m jaxworld.text.pool`), not a fork: forking a process that
+runs JAX is unsafe, and multiprocessing's spawn would import the caller's `__main__` again. It imports the
+text package from this process's sys.path (checked when it starts: a worker that found another copy of
+`jaxworld` is refused) and keeps its own per-episode caches, so that it pays for an episode's static text
+once, as this process does.
 
     with RenderPool() as pool:
         host, prompts = render_round(state, params, "full", pool=pool)
@@ -22,41 +25,58 @@ import pickle
 import socket
 import subprocess
 import sys
+import time
 import traceback
 import weakref
 from multiprocessing.connection import Connection
 
 import numpy as np
 
+import jaxworld
 from jaxworld import types as T
 
 # The job of one round; arrays follow as raw buffers, one per (name, dtype, shape) of the header.
-_JOB, _STOP = "job", "stop"
+_JOB, _STOP, _HELLO = "job", "stop", "hello"
 _MAX_REPLY = 1 << 31  # bytes: a round's texts are far below (1024 prompts ~ 1.6 MB)
 
 
 class RenderPool:
     """One worker process that writes prompt bodies (see render.render_body) for render_round.
 
+    `share`: the fraction of a round's prompts the worker writes (0.6 was best on two cores: above ~0.7
+    the worker is the slower one; BENCHMARKS.md). `min_pairs`: a round that would give the worker fewer
+    prompts is written here (sending them would cost more). `timeout`: seconds to wait for a round's
+    bodies (or for the worker to start) before giving up on the worker.
+
     Start it once and reuse it across rounds (starting takes about a second: the worker imports the text
-    package); close it, or use it as a context manager. One round at a time.
+    package); close it, or use it as a context manager. One round at a time, from one thread.
     """
 
-    def __init__(self, share: float = 0.6) -> None:
-        if not 0.0 <= share <= 1.0:
-            raise ValueError(f"share must lie in [0, 1] (the fraction of a round's texts the worker writes), got {share!r}")
+    def __init__(self, share: float = 0.6, min_pairs: int = 16, timeout: float = 600.0) -> None:
         self.share = share
+        self.min_pairs, self.timeout = min_pairs, timeout
         ours, theirs = socket.socketpair()
-        # The worker imports what this process imports (a checkout on sys.path, not installed, included), and
-        # never runs JAX: keep it off accelerators.
+        # -P and this process's sys.path: the worker imports the modules this process imports (a checkout
+        # that is not installed included), not whatever the current directory holds. It never runs JAX.
         env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.pathsep.join(p or os.getcwd() for p in sys.path))
-        self._proc = subprocess.Popen([sys.executable, "-m", "jaxworld.text.pool", str(theirs.fileno())],
+        self._proc = subprocess.Popen([sys.executable, "-P", "-m", "jaxworld.text.pool", str(theirs.fileno())],
                                       pass_fds=(theirs.fileno(),), env=env)
         theirs.close()
         self._conn = Connection(ours.detach())
         self._params: T.Params | None = None
         self._pending = False
+        self._started = False
         self._finalizer = weakref.finalize(self, _shutdown, self._proc, self._conn)
+
+    @property
+    def share(self) -> float:
+        return self._share
+
+    @share.setter
+    def share(self, value: float) -> None:
+        if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+            raise ValueError(f"share must lie in [0, 1] (the fraction of a round's texts the worker writes), got {value!r}")
+        self._share = float(value)
 
     def __enter__(self) -> RenderPool:
         return self
@@ -72,24 +92,33 @@ class RenderPool:
     def closed(self) -> bool:
         return not self._finalizer.alive
 
+    def split(self, n_pairs: int) -> int:
+        """How many of a round's `n_pairs` prompts to give the worker: the first `split` (0: none)."""
+        k = round(n_pairs * self._share)
+        return k if k >= max(self.min_pairs, 1) else 0
+
     def submit(self, arrays: dict[str, np.ndarray], params: T.Params, pairs: list[tuple[int, int]], style: str) -> None:
-        """Send one round: the worker starts writing the bodies of `pairs` ((episode row, agent)) at once."""
+        """Send one round: the worker starts writing the bodies of `pairs` ((episode row, agent)) at once.
+        `arrays`: the FIELDS of the batch (HostBatch.arrays); only the rows that `pairs` name are sent."""
         if self.closed:
             raise RuntimeError("the render pool is closed")
         if self._pending:
-            raise RuntimeError("the render pool already has a round in flight; collect() it first")
+            raise RuntimeError("the render pool already has a round in flight; collect() or discard() it first")
         from jaxworld.text.render import STYLES
 
         if style not in STYLES:
             raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(STYLES)}")
-        arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
-        if not arrays.get("msg_count", np.zeros(1)).any():
-            # No episode has a message: the worker never reads the message bytes (the largest field).
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        rows, local = np.unique(pairs[:, 0], return_inverse=True)
+        arrays = {k: np.ascontiguousarray(v[rows]) for k, v in arrays.items()}
+        if not arrays["msg_count"].any():
+            # No episode here has a message: the worker never reads the message bytes (the largest field).
             arrays["msg_bytes"] = arrays["msg_bytes"][:, :0]
         header = [(k, v.dtype.str, v.shape) for k, v in arrays.items()]
         buffers = [v.reshape(-1).view(np.uint8) for v in arrays.values()]
         job = (_JOB, header, params if params != self._params else None,
-               np.asarray(pairs, np.int64).reshape(-1, 2), style)
+               np.stack([local.reshape(-1), pairs[:, 1]], 1), style)
+        self._ensure_started()
         try:
             self._conn.send(job)
             for b in buffers:
@@ -107,13 +136,7 @@ class RenderPool:
         if not self._pending:
             raise RuntimeError("no round in flight; submit() one first")
         self._pending = False
-        try:
-            status, payload = pickle.loads(self._conn.recv_bytes(_MAX_REPLY))
-        except (EOFError, OSError) as e:
-            raise self._died(e) from e
-        except BaseException:  # interrupted half-way through the reply: the stream is out of step
-            self.close()
-            raise
+        status, payload = self._receive("a round's bodies")
         if status != "ok":
             raise RuntimeError(f"the render worker failed:\n{payload}")
         return payload
@@ -126,8 +149,40 @@ class RenderPool:
             except RuntimeError:
                 pass
 
+    def _ensure_started(self) -> None:
+        if self._started:
+            return
+        status, path = self._receive("the worker to start")
+        ours = os.path.realpath(jaxworld.__file__)
+        if status != _HELLO or os.path.realpath(path) != ours:
+            self.close()
+            raise RuntimeError(f"the render worker imported jaxworld from {path!r}, this process from {ours!r}")
+        self._started = True
+
+    def _receive(self, what: str):
+        """One message from the worker, waiting at most `timeout` seconds and noticing if it dies."""
+        deadline = time.monotonic() + self.timeout
+        try:
+            while not self._conn.poll(0.5):
+                if self._proc.poll() is not None:
+                    raise EOFError("the worker exited")
+                if time.monotonic() > deadline:
+                    self.close()
+                    raise RuntimeError(f"the render worker did not answer within {self.timeout} s, waiting for {what}")
+            return pickle.loads(self._conn.recv_bytes(_MAX_REPLY))
+        except (EOFError, OSError) as e:
+            raise self._died(e) from e
+        except RuntimeError:
+            raise
+        except BaseException:  # interrupted half-way through the reply: the stream is out of step
+            self.close()
+            raise
+
     def _died(self, cause: BaseException) -> RuntimeError:
-        code = self._proc.poll()
+        try:
+            code = self._proc.wait(timeout=1)
+        except subprocess.TimeoutExpired:
+            code = None
         self.close()
         return RuntimeError(f"the render worker is gone (exit code {code}): {cause!r}")
 
@@ -145,35 +200,43 @@ def _shutdown(proc: subprocess.Popen, conn: Connection) -> None:
         proc.wait()
 
 
+def _reply(conn: Connection, message) -> bool:
+    """Send one message to the caller; False when it has gone (closed the pool)."""
+    try:
+        conn.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+        return True
+    except OSError:
+        return False
+
+
 def _serve(conn: Connection) -> None:
     """The worker's loop: read a job, write its bodies, answer; until told to stop or the socket closes."""
     from jaxworld.text.host import HostBatch, no_gc_pauses
     from jaxworld.text.render import render_body
 
+    if not _reply(conn, (_HELLO, os.path.realpath(jaxworld.__file__))):
+        return
     params = None
     while True:
         try:
             job = conn.recv()
-        except EOFError:
+            if job[0] == _STOP:
+                return
+            _, header, new_params, pairs, style = job
+            arrays = {name: np.frombuffer(conn.recv_bytes(), dtype=dtype).reshape(shape) for name, dtype, shape in header}
+        except (EOFError, OSError):
             return
-        if job[0] == _STOP:
-            return
-        _, header, new_params, pairs, style = job
         params = new_params if new_params is not None else params
-        arrays = {}
-        for name, dtype, shape in header:
-            arrays[name] = np.frombuffer(conn.recv_bytes(), dtype=dtype).reshape(shape)
         try:
             with no_gc_pauses():
                 host = HostBatch.from_arrays(arrays, params)
-                rows = sorted({int(e) for e in pairs[:, 0]})
-                host.prefetch(rows)
-                bodies = [render_body(host.episode(e), a, params, style) for e, a in pairs.tolist()]
-            reply = ("ok", bodies)
+                host.prefetch(pairs[:, 0])
+                reply = ("ok", [render_body(host.episode(e), a, params, style) for e, a in pairs.tolist()])
         except Exception:  # the caller raises it, with this traceback
             reply = ("error", traceback.format_exc())
-        conn.send_bytes(pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL))
-        host = bodies = reply = None  # freed now, while the caller joins the texts, not in the next round
+        if not _reply(conn, reply):
+            return
+        host = reply = None  # freed now, while the caller joins the texts, not in the next round
 
 
 if __name__ == "__main__":

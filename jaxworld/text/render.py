@@ -11,7 +11,7 @@ from __future__ import annotations
 from jaxworld import types as T
 from jaxworld.messages import decode
 from jaxworld.text.host import BITS, FOUND, HEAD, HIST, SEEN, STATUS, StaticText
-from jaxworld.text.menu import Option
+from jaxworld.text.menu import Option, menu_lines
 
 STYLES = ("full", "compact")
 DIALOGUE_LAST = 8
@@ -236,30 +236,24 @@ _LINES = {"full": _full_lines, "compact": _compact_lines}
 
 
 def _style_lines(style: str):
-    lines = _LINES.get(style)
-    if lines is None:
+    write = _LINES.get(style)
+    if write is None:
         raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(STYLES)}")
-    return lines
+    return write
 
 
 def render(ep: dict, a: int, params: T.Params, menu: list[Option], style: str = "full") -> str:
     """The text observation of agent `a`, ending with its menu."""
-    lines = _style_lines(style)(ep, a, params)
-    lines += [f"{o.letter}. {o.text}" for o in menu]  # (Option.line, inlined: the hot loop)
-    return "\n".join(lines)
+    return with_lines(render_body(ep, a, params, style), menu_lines(menu))
 
 
 def render_body(ep: dict, a: int, params: T.Params, style: str = "full") -> str:
-    """The text observation of agent `a` without its menu's lines: `with_menu(render_body(...), menu)` is
-    `render(..., menu, ...)`. (A render worker writes bodies while this process builds the menus.)"""
+    """The text observation of agent `a` without its menu's lines: render is
+    `with_lines(render_body(...), menu_lines(menu))`. (A render worker writes bodies while this process
+    builds the menus.)"""
     return "\n".join(_style_lines(style)(ep, a, params))
 
 
-def with_menu(body: str, menu: list[Option]) -> str:
-    """A body of render_body followed by the lines of its menu."""
-    return with_lines(body, "\n".join([f"{o.letter}. {o.text}" for o in menu]))
-
-
-def with_lines(body: str, menu_lines: str) -> str:
-    """A body of render_body followed by menu lines (menu.build_menu_with_lines)."""
-    return body + "\n" + menu_lines if menu_lines else body
+def with_lines(body: str, lines: str) -> str:
+    """A body of render_body followed by a menu's lines (menu.menu_lines, menu.build_menu_with_lines)."""
+    return body + "\n" + lines if lines else body

@@ -32,7 +32,7 @@ def render_round(state: T.State, params: T.Params, style: str = "full", allow_me
     deciding = host.needs_decision()
     pairs = [(int(e), int(a)) for e, a in zip(*deciding.nonzero())]
     messages = messages or {}
-    split = round(len(pairs) * pool.share) if pool is not None else 0
+    split = pool.split(len(pairs)) if pool is not None else 0
     if split:
         pool.submit(host.arrays, params, pairs[:split], style)
     try:
