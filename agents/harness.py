@@ -302,8 +302,8 @@ class Harness:
             if split:
                 try:
                     bodies[:0] = pool.collect()
-                except RuntimeError as e:  # the same bodies, written here
-                    self._lose_render_pool(e)
+                except RuntimeError as err:  # the same bodies, written here
+                    self._lose_render_pool(err)
                     bodies[:0] = [render_body(host.episode(e), a, self.params, self.style) for e, a in pairs[:split]]
             for ((e, a), c), body in zip(ctx.items(), bodies):
                 tr = traces[e]
@@ -326,8 +326,8 @@ class Harness:
         if split:  # the worker writes these bodies while this process builds the menus (as text.round.render_round)
             try:
                 pool.submit(host.arrays, self.params, pairs[:split], self.style)
-            except RuntimeError as e:
-                split = self._lose_render_pool(e)
+            except RuntimeError as err:
+                split = self._lose_render_pool(err)
         try:
             ctx = self._prompts(host, pairs, traces, truth, pool, split)
         except BaseException:

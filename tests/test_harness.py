@@ -331,12 +331,17 @@ def test_a_render_pool_gives_the_same_traces(tmp_path, planner, style, caplog):
                 assert records(pool, "dead_pool") == here
             assert "the render worker failed" in caplog.text
         with RenderPool(share=0.5, min_pairs=1) as pool:  # and one whose round fails after it was sent
+            failed = []
+
             def failed_round():
                 RenderPool.collect(pool)  # the worker's answer, thrown away
-                raise RuntimeError("the render worker failed:\nTraceback ...")
+                failed.append(1)
+                raise RuntimeError("the render worker failed:\nTraceback (a failed round)")
 
             pool.collect = failed_round
-            assert records(pool, "failed_round") == here
+            with caplog.at_level("WARNING", logger="agents.harness"):
+                assert records(pool, "failed_round") == here
+            assert failed == [1] and "a failed round" in caplog.text
 
 
 def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, monkeypatch):

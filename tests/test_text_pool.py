@@ -65,10 +65,12 @@ def test_pool_errors_name_what_is_wrong(pool, states):
     with pytest.raises(RuntimeError, match="already has a round in flight"):
         pool.submit(arrays, PARAMS, [(0, 0)], "full")
     assert pool.collect()[0] == R.render_body(H.HostBatch(states[0], PARAMS).episode(0), 0, PARAMS, "full")
-    with pytest.raises(ValueError, match="share must lie in"):
+    with pytest.raises(ValueError, match="share must be a number in \\[0, 1\\]"):
         RenderPool(share=1.5)
-    with pytest.raises(ValueError, match="share must lie in"):
-        pool.share = 7
+    for bad in (7, True, "0.5"):
+        with pytest.raises(ValueError, match="share must be a number in \\[0, 1\\]"):
+            pool.share = bad
+    pool.share = np.float32(0.5)
     pool.submit(arrays, PARAMS, [], "full")  # a round without prompts
     assert pool.collect() == []
     # A failure inside the worker comes back with its traceback, and the worker goes on.
@@ -148,6 +150,7 @@ def test_closing_with_a_round_in_flight_returns_at_once(states):
     t0 = time.monotonic()
     p.close()
     assert p.closed and time.monotonic() - t0 < 5
+    assert p._proc.returncode == 0  # it stopped cleanly, not on a broken pipe
 
 
 def test_a_worker_with_another_jaxworld_is_refused(states, monkeypatch):
@@ -158,3 +161,75 @@ def test_a_worker_with_another_jaxworld_is_refused(states, monkeypatch):
     with pytest.raises(RuntimeError, match="imported jaxworld from"):
         p.submit(H.HostBatch(states[0], PARAMS).arrays, PARAMS, [(0, 0)], "full")
     assert p.closed
+
+
+def test_only_the_named_rows_are_sent_in_any_order(pool, states):
+    """Unsorted pairs, one episode twice, gaps between rows: each body is the one its pair names."""
+    hb = H.HostBatch(states[2], PARAMS)
+    pairs = [(6, 1), (2, 0), (6, 0), (0, 1), (2, 0)]
+    pool.submit(hb.arrays, PARAMS, pairs, "compact")
+    assert pool.collect() == [R.render_body(hb.episode(e), a, PARAMS, "compact") for e, a in pairs]
+
+
+def test_a_hung_worker_is_given_up_after_the_timeout(states):
+    import os
+    import signal
+    import time
+
+    arrays = H.HostBatch(states[0], PARAMS).arrays
+    with RenderPool(timeout=1.0) as p:
+        p.submit(arrays, PARAMS, [(0, 0)], "full")
+        assert p.collect()  # started and answering
+        os.kill(p._proc.pid, signal.SIGSTOP)
+        p.submit(arrays, PARAMS, [(0, 0)], "full")
+        t0 = time.monotonic()
+        with pytest.raises(RuntimeError, match="did not answer in time"):
+            p.collect()
+        assert time.monotonic() - t0 < 4 and p.closed
+    with pytest.raises(ValueError, match="timeout must be a number of seconds > 0"):
+        RenderPool(timeout=0)
+    with pytest.raises(ValueError, match="min_pairs must be an int"):
+        RenderPool(min_pairs=1.5)
+
+
+def test_an_interrupted_wait_does_not_hand_its_answer_to_the_next_round(pool, states, monkeypatch):
+    import time
+
+    pool.share = 1.0
+    s = states[1]
+    real = time.monotonic
+    calls = []
+
+    def interrupt_once():
+        if not calls:
+            calls.append(1)
+            raise KeyboardInterrupt
+        return real()
+
+    host = H.HostBatch(states[2], PARAMS)
+    pool.submit(host.arrays, PARAMS, [(0, 0), (1, 1)], "full")
+    monkeypatch.setattr(time, "monotonic", interrupt_once)
+    with pytest.raises(KeyboardInterrupt):
+        pool.collect()
+    monkeypatch.undo()
+    # Still in flight (the caller must drop it), never handed to the next round as its answer.
+    with pytest.raises(RuntimeError, match="already has a round in flight"):
+        render_round(s, PARAMS, "full", pool=pool)
+    pool.discard()
+    _same(render_round(s, PARAMS, "full")[1], render_round(s, PARAMS, "full", pool=pool)[1])
+    # An answer left in the stream (as a wait cut short between sending and receiving would leave it) is
+    # recognised by its job and skipped.
+    pool.submit(host.arrays, PARAMS, [(0, 0), (1, 1)], "full")
+    pool._pending = False
+    pool.submit(host.arrays, PARAMS, [(3, 1)], "compact")
+    assert pool.collect() == [R.render_body(host.episode(3), 1, PARAMS, "compact")]
+
+
+def test_the_worker_ignores_a_jaxworld_in_its_working_directory(tmp_path, monkeypatch, states):
+    fake = tmp_path / "jaxworld"
+    (fake / "text").mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise SystemExit('the wrong jaxworld')\n")
+    (fake / "text" / "__init__.py").write_text("")
+    monkeypatch.chdir(tmp_path)
+    with RenderPool(min_pairs=1) as p:
+        _same(render_round(states[1], PARAMS)[1], render_round(states[1], PARAMS, pool=p)[1])

@@ -20,6 +20,7 @@ A worker that fails raises RuntimeError in the caller, with the worker's traceba
 
 from __future__ import annotations
 
+import numbers
 import os
 import pickle
 import socket
@@ -43,27 +44,38 @@ _MAX_REPLY = 1 << 31  # bytes: a round's texts are far below (1024 prompts ~ 1.6
 class RenderPool:
     """One worker process that writes prompt bodies (see render.render_body) for render_round.
 
-    `share`: the fraction of a round's prompts the worker writes (0.6 was best on two cores: above ~0.7
-    the worker is the slower one; BENCHMARKS.md). `min_pairs`: a round that would give the worker fewer
-    prompts is written here (sending them would cost more). `timeout`: seconds to wait for a round's
-    bodies (or for the worker to start) before giving up on the worker.
+    `share`: the fraction of a round's prompts the worker writes (0.6 on two cores: in a rough sweep,
+    shares above ~0.7 made the worker the slower one; BENCHMARKS.md). `min_pairs`: a round that would give
+    the worker fewer prompts is written here (sending them would cost more). `timeout`: seconds to wait
+    for a round's bodies, and `start_timeout` for the worker to start (counted from construction), before
+    giving up on the worker (killed, the pool closed).
 
     Start it once and reuse it across rounds (starting takes about a second: the worker imports the text
     package); close it, or use it as a context manager. One round at a time, from one thread.
     """
 
-    def __init__(self, share: float = 0.6, min_pairs: int = 16, timeout: float = 600.0) -> None:
+    def __init__(self, share: float = 0.6, min_pairs: int = 16, timeout: float = 600.0,
+                 start_timeout: float = 120.0) -> None:
         self.share = share
-        self.min_pairs, self.timeout = min_pairs, timeout
+        if isinstance(min_pairs, bool) or not isinstance(min_pairs, numbers.Integral) or min_pairs < 0:
+            raise ValueError(f"min_pairs must be an int >= 0, got {min_pairs!r}")
+        for name, value in (("timeout", timeout), ("start_timeout", start_timeout)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not value > 0:
+                raise ValueError(f"{name} must be a number of seconds > 0, got {value!r}")
+        self.min_pairs, self.timeout = int(min_pairs), float(timeout)
+        self._start_deadline = time.monotonic() + float(start_timeout)
         ours, theirs = socket.socketpair()
         # -P and this process's sys.path: the worker imports the modules this process imports (a checkout
-        # that is not installed included), not whatever the current directory holds. It never runs JAX.
+        # that is not installed included), not whatever the current directory holds. It never runs JAX. Its
+        # own session: a Ctrl-C in the terminal interrupts this process, not the worker (which stops with it).
         env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=os.pathsep.join(p or os.getcwd() for p in sys.path))
         self._proc = subprocess.Popen([sys.executable, "-P", "-m", "jaxworld.text.pool", str(theirs.fileno())],
-                                      pass_fds=(theirs.fileno(),), env=env)
+                                      pass_fds=(theirs.fileno(),), env=env, start_new_session=True)
         theirs.close()
         self._conn = Connection(ours.detach())
         self._params: T.Params | None = None
+        self._job = 0  # id of the last job sent; each reply names its job
+        self._expected = 0  # how many bodies that job asked for
         self._pending = False
         self._started = False
         self._finalizer = weakref.finalize(self, _shutdown, self._proc, self._conn)
@@ -74,8 +86,9 @@ class RenderPool:
 
     @share.setter
     def share(self, value: float) -> None:
-        if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-            raise ValueError(f"share must lie in [0, 1] (the fraction of a round's texts the worker writes), got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= float(value) <= 1.0:
+            raise ValueError(f"share must be a number in [0, 1] (the fraction of a round's texts the worker "
+                             f"writes), got {value!r}")
         self._share = float(value)
 
     def __enter__(self) -> RenderPool:
@@ -116,9 +129,11 @@ class RenderPool:
             arrays["msg_bytes"] = arrays["msg_bytes"][:, :0]
         header = [(k, v.dtype.str, v.shape) for k, v in arrays.items()]
         buffers = [v.reshape(-1).view(np.uint8) for v in arrays.values()]
-        job = (_JOB, header, params if params != self._params else None,
-               np.stack([local.reshape(-1), pairs[:, 1]], 1), style)
         self._ensure_started()
+        job = (_JOB, self._job + 1, header, params if params != self._params else None,
+               np.stack([local.reshape(-1), pairs[:, 1]], 1), style)
+        # Set before sending: a send that fails closes the pool, so nothing is left half-done.
+        self._job, self._expected, self._params, self._pending = self._job + 1, len(pairs), params, True
         try:
             self._conn.send(job)
             for b in buffers:
@@ -128,17 +143,23 @@ class RenderPool:
         except BaseException:  # e.g. KeyboardInterrupt half-way: the worker would read the rest as a new job
             self.close()
             raise
-        self._params = params
-        self._pending = True
 
     def collect(self) -> list[str]:
         """The bodies of the round submitted last, in the order of its pairs."""
         if not self._pending:
             raise RuntimeError("no round in flight; submit() one first")
+        deadline = time.monotonic() + self.timeout
+        while True:
+            job, status, payload = self._receive("a round's bodies", deadline)
+            if job == self._job:
+                break
+            # The answer to a round whose caller was interrupted while waiting for it: not this round's.
         self._pending = False
-        status, payload = self._receive("a round's bodies")
         if status != "ok":
             raise RuntimeError(f"the render worker failed:\n{payload}")
+        if len(payload) != self._expected:
+            self.close()
+            raise RuntimeError(f"the render worker wrote {len(payload)} bodies for {self._expected} prompts")
         return payload
 
     def discard(self) -> None:
@@ -152,29 +173,30 @@ class RenderPool:
     def _ensure_started(self) -> None:
         if self._started:
             return
-        status, path = self._receive("the worker to start")
+        self._started = True  # whatever happens below either succeeds or closes the pool
+        job, status, path = self._receive("the worker to start", self._start_deadline)
         ours = os.path.realpath(jaxworld.__file__)
-        if status != _HELLO or os.path.realpath(path) != ours:
+        if (job, status) != (0, _HELLO) or os.path.realpath(path) != ours:
             self.close()
             raise RuntimeError(f"the render worker imported jaxworld from {path!r}, this process from {ours!r}")
-        self._started = True
 
-    def _receive(self, what: str):
-        """One message from the worker, waiting at most `timeout` seconds and noticing if it dies."""
-        deadline = time.monotonic() + self.timeout
+    def _receive(self, what: str, deadline: float):
+        """One (job, status, payload) message from the worker, waiting until `deadline` (time.monotonic)
+        and noticing if the worker dies."""
         try:
-            while not self._conn.poll(0.5):
+            while not self._conn.poll(min(0.5, max(deadline - time.monotonic(), 0.0))):
                 if self._proc.poll() is not None:
                     raise EOFError("the worker exited")
-                if time.monotonic() > deadline:
+                if time.monotonic() >= deadline:
+                    self._proc.kill()  # a hung worker would not read the stop message
                     self.close()
-                    raise RuntimeError(f"the render worker did not answer within {self.timeout} s, waiting for {what}")
+                    raise RuntimeError(f"the render worker did not answer in time, waiting for {what}")
             return pickle.loads(self._conn.recv_bytes(_MAX_REPLY))
         except (EOFError, OSError) as e:
             raise self._died(e) from e
         except RuntimeError:
             raise
-        except BaseException:  # interrupted half-way through the reply: the stream is out of step
+        except BaseException:  # interrupted, maybe half-way through the reply: the stream is out of step
             self.close()
             raise
 
@@ -214,7 +236,7 @@ def _serve(conn: Connection) -> None:
     from jaxworld.text.host import HostBatch, no_gc_pauses
     from jaxworld.text.render import render_body
 
-    if not _reply(conn, (_HELLO, os.path.realpath(jaxworld.__file__))):
+    if not _reply(conn, (0, _HELLO, os.path.realpath(jaxworld.__file__))):
         return
     params = None
     while True:
@@ -222,7 +244,7 @@ def _serve(conn: Connection) -> None:
             job = conn.recv()
             if job[0] == _STOP:
                 return
-            _, header, new_params, pairs, style = job
+            _, job_id, header, new_params, pairs, style = job
             arrays = {name: np.frombuffer(conn.recv_bytes(), dtype=dtype).reshape(shape) for name, dtype, shape in header}
         except (EOFError, OSError):
             return
@@ -231,9 +253,9 @@ def _serve(conn: Connection) -> None:
             with no_gc_pauses():
                 host = HostBatch.from_arrays(arrays, params)
                 host.prefetch(pairs[:, 0])
-                reply = ("ok", [render_body(host.episode(e), a, params, style) for e, a in pairs.tolist()])
+                reply = (job_id, "ok", [render_body(host.episode(e), a, params, style) for e, a in pairs.tolist()])
         except Exception:  # the caller raises it, with this traceback
-            reply = ("error", traceback.format_exc())
+            reply = (job_id, "error", traceback.format_exc())
         if not _reply(conn, reply):
             return
         host = reply = None  # freed now, while the caller joins the texts, not in the next round

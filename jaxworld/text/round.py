@@ -25,8 +25,9 @@ def render_round(state: T.State, params: T.Params, style: str = "full", allow_me
     """Texts and menus of every deciding agent of a batched state.
 
     `messages[(e, a)]` fills the send-message option with a ready text (CoELA); otherwise it is open.
-    `pool`: a RenderPool whose worker writes `pool.share` of the texts while this process builds the menus
-    and writes the rest (the same texts; see BENCHMARKS.md for what it gains on two cores).
+    `pool`: a RenderPool whose worker writes `pool.share` of the texts (none when that would be fewer than
+    `pool.min_pairs`) while this process builds the menus and writes the rest (the same texts; see
+    BENCHMARKS.md for what it gains on two cores).
     """
     host = host or HostBatch(state, params)
     deciding = host.needs_decision()
