@@ -117,9 +117,8 @@ def _options(start: int, entries: list[tuple]) -> tuple[tuple[Option, ...], str]
 # Blocks of options with their lines, memoised per episode under exactly what they depend on (their first
 # position included, for the letters): the same objects serve every round and every agent whose menu has
 # that block there, so that a menu costs a few look-ups and allocates almost nothing, and its lines are a
-# join of a few strings (formatting every line of every prompt anew read each option's text, which is out
-# of the CPU caches after a step). A block built anew takes its
-# entries from the memos above (a few us; building every option afresh cost three times as much).
+# join of a few strings instead of a format per option. A block built anew takes its entries from the
+# memos above (a few us; building every option afresh cost three times as much).
 def _room_block(st: StaticText, here: int) -> tuple[tuple[Option, ...], str]:
     """Go to every other room, then explore this one: always the head of the menu (letters from A)."""
     go_to = st.memos[_go_to]

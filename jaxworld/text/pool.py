@@ -35,6 +35,7 @@ import numpy as np
 
 import jaxworld
 from jaxworld import types as T
+from jaxworld.text.render import STYLES
 
 # The job of one round; arrays follow as raw buffers, one per (name, dtype, shape) of the header.
 _JOB, _STOP, _HELLO = "job", "stop", "hello"
@@ -117,8 +118,6 @@ class RenderPool:
             raise RuntimeError("the render pool is closed")
         if self._pending:
             raise RuntimeError("the render pool already has a round in flight; collect() or discard() it first")
-        from jaxworld.text.render import STYLES
-
         if style not in STYLES:
             raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(STYLES)}")
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
@@ -184,21 +183,27 @@ class RenderPool:
         """One (job, status, payload) message from the worker, waiting until `deadline` (time.monotonic)
         and noticing if the worker dies."""
         try:
-            while not self._conn.poll(min(0.5, max(deadline - time.monotonic(), 0.0))):
-                if self._proc.poll() is not None:
-                    raise EOFError("the worker exited")
-                if time.monotonic() >= deadline:
-                    self._proc.kill()  # a hung worker would not read the stop message
-                    self.close()
-                    raise RuntimeError(f"the render worker did not answer in time, waiting for {what}")
-            return pickle.loads(self._conn.recv_bytes(_MAX_REPLY))
+            ready = self._wait(deadline)
+            message = pickle.loads(self._conn.recv_bytes(_MAX_REPLY)) if ready else None
         except (EOFError, OSError) as e:
             raise self._died(e) from e
-        except RuntimeError:
-            raise
         except BaseException:  # interrupted, maybe half-way through the reply: the stream is out of step
             self.close()
             raise
+        if not ready:
+            self._proc.kill()  # a hung worker would not read the stop message
+            self.close()
+            raise RuntimeError(f"the render worker did not answer in time, waiting for {what}")
+        return message
+
+    def _wait(self, deadline: float) -> bool:
+        """True once a message is there, False at the deadline; EOFError if the worker has exited."""
+        while not self._conn.poll(min(0.5, max(deadline - time.monotonic(), 0.0))):
+            if self._proc.poll() is not None:
+                raise EOFError("the worker exited")
+            if time.monotonic() >= deadline:
+                return False
+        return True
 
     def _died(self, cause: BaseException) -> RuntimeError:
         try:
