@@ -1,0 +1,63 @@
+"""Whole episodes of JAX policies (:mod:`jaxworld.policies`) inside one jitted program, batched and sharded
+over local devices."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import numpy as np
+
+from jaxworld import batch, dynamics, episodes
+from jaxworld import types as T
+from jaxworld.policies import Policy, get_policy, team_policy, with_oracle_seats
+
+# Frames per decision round of run_episode. Under vmap a round lasts as long as its slowest episode, so a
+# bound keeps one long skill from holding the batch; results do not depend on it (24-32 ran fastest).
+ROUND_FRAMES = 32
+
+
+def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
+    """One episode to its end: deciding agents get the policy's action, in bounded decision rounds.
+
+    Frame for frame the same as applying the policy's action to the deciding agents before every frame
+    (the policy is a function of the state; agents that do not decide ignore it), but the policy runs
+    once per round and quiet frames are jumped over (dynamics.step_until_decision).
+    """
+    state = dynamics.reset(spec, params)
+    key = jax.random.key(0)
+
+    def body(s):
+        return dynamics.step_until_decision(s, policy(key, s, params), params, ROUND_FRAMES)
+
+    return jax.lax.while_loop(lambda s: ~s.done, body, state)
+
+
+@functools.partial(jax.jit, static_argnames=("agents", "params"))
+def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params):
+    """Final states and metrics of a batch of episode specs played to their end by the team `agents`."""
+    policy = team_policy(agents)
+    final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+    return final, jax.vmap(dynamics.metrics)(final)
+
+
+def run(ids: list[str], agents: tuple[str, ...] = ("heuristic",), params: T.Params = T.Params(),
+        batch_size: int = 1024, shard: bool = True):
+    """Run the episodes `ids` with JAX agents; returns per-episode metrics as numpy arrays.
+
+    Episodes run in batches of `batch_size`, sharded over all local devices when `shard`.
+    """
+    agents = tuple(agents)
+    for name in agents:
+        get_policy(name)
+    params = with_oracle_seats(params, agents)
+    out: dict[str, list[np.ndarray]] = {}
+    for lo in range(0, len(ids), batch_size):
+        chunk = ids[lo : lo + batch_size]
+        specs, n = batch.pad_to_devices(episodes.specs(chunk)) if shard else (episodes.specs(chunk), len(chunk))
+        if shard:
+            specs = batch.shard(specs)
+        _, m = run_batch(specs, agents, params)
+        for k, v in m.items():
+            out.setdefault(k, []).append(np.asarray(v)[:n])
+    return {k: np.concatenate(v) for k, v in out.items()}
