@@ -44,6 +44,13 @@ def test_seeded_sampling_is_reproducible_and_batch_independent(hf):
     assert a[0].completion_tokens <= 8 and a[0].finish_reason in ("stop", "length")
 
 
+def test_unseeded_sampling_differs_from_call_to_call(hf):
+    """Regression: a request without a seed was always sampled with seed 0 (one text for every call)."""
+    s = Sampling(temperature=1.0, top_p=1.0, max_tokens=24)
+    texts = {hf.generate([chat("goal: Transport 3 apples", s)])[0].text for _ in range(3)}
+    assert len(texts) > 1
+
+
 def test_allowed_answers_are_scored_not_parsed(hf):
     r = hf.generate([chat("Answer with a letter.", allowed=("A", "B", "C"))])[0]
     assert r.text in ("A", "B", "C") and r.finish_reason == "choice"
@@ -175,3 +182,11 @@ def test_openai_backend_gives_up_with_a_backend_error():
     dead = OpenAIBackend("tiny", "http://127.0.0.1:9/v1", timeout=1, max_retries=1, backoff=0.01)
     with pytest.raises(BackendError, match="no answer after 2 tries"):
         dead.generate([chat("hi")])
+
+
+def test_a_cache_in_a_missing_folder_is_created(tmp_path):
+    backend = CachedBackend(ScriptedBackend(lambda r: "A"), str(tmp_path / "new" / "folder" / "cache.sqlite"))
+    assert backend.generate([chat("x")])[0].text == "A"
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ValueError, match="cannot open it"):
+        CachedBackend(ScriptedBackend(lambda r: "A"), str(tmp_path / "file" / "cache.sqlite"))

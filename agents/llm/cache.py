@@ -7,6 +7,7 @@ are meant to differ).
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import threading
 from typing import Sequence
@@ -23,7 +24,12 @@ class CachedBackend:
         self.backend, self.path = backend, path
         self.name = backend.name
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(path, check_same_thread=False)
+        folder = os.path.dirname(os.path.abspath(path))
+        try:
+            os.makedirs(folder, exist_ok=True)
+            self._db = sqlite3.connect(path, check_same_thread=False)
+        except (OSError, sqlite3.Error) as e:
+            raise ValueError(f"cache {path!r}: cannot open it ({e})") from None
         self._db.execute("CREATE TABLE IF NOT EXISTS responses (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
         self._db.commit()
         self.hits = self.misses = 0

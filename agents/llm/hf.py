@@ -22,6 +22,17 @@ import torch
 from agents.llm.base import BackendError, Request, Response
 
 
+def _generator(seed: int | None) -> torch.Generator:
+    """A request's own random stream: its seed when it has one, else a fresh one (unseeded sampled calls
+    differ from call to call, as a served model's do)."""
+    gen = torch.Generator(device="cpu")
+    if seed is None:
+        gen.seed()
+    else:
+        gen.manual_seed(int(seed))
+    return gen
+
+
 class HFBackend:
     def __init__(self, model: str, adapter: str | None = None, batch_size: int = 32, device: str = "cpu",
                  dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score"):
@@ -115,7 +126,7 @@ class HFBackend:
         prefix tree of the row's allowed answers. No second pass over the prompt."""
         n, pad = len(prompts), self.tokenizer.pad_token_id
         ids, mask = self._padded(prompts)
-        gens = [torch.Generator(device="cpu").manual_seed(int(r.seed) if r.seed is not None else 0) for r in requests]
+        gens = [_generator(r.seed) for r in requests]
         phase = ["think"] * n  # think -> force (feed the marker) -> choose -> done
         thought: list[list[int]] = [[] for _ in range(n)]
         forced: list[list[int]] = [[] for _ in range(n)]
@@ -230,7 +241,7 @@ class HFBackend:
         """Our own decoding loop: each row samples from its own generator, seeded by its request."""
         n, pad = len(prompts), self.tokenizer.pad_token_id
         ids, mask = self._padded(prompts)
-        gens = [torch.Generator(device="cpu").manual_seed(int(r.seed) if r.seed is not None else 0) for r in requests]
+        gens = [_generator(r.seed) for r in requests]
         produced: list[list[int]] = [[] for _ in range(n)]
         finished = [False] * n
         past, step_ids = None, ids
