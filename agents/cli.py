@@ -8,7 +8,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+from jaxworld.cli import add_common_flags, non_negative_int, positive_int, run_parsed
+from jaxworld.files import check_writable
 
 
 def _cmd_eval(args) -> int:
@@ -16,6 +20,7 @@ def _cmd_eval(args) -> int:
     from agents.harness import Harness
 
     cfg = load_config(args.config, args.overrides)
+    check_writable(os.path.join(cfg["output"], "results.json"))
     results = Harness(cfg).run(progress=not args.quiet)
     print(results["table"])
     print(f"statuses: {results['statuses']}  ->  {cfg['output']}/results.json")
@@ -43,33 +48,32 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="agents", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     ev = sub.add_parser("eval", help="run planners on a split (resumable)")
-    ev.add_argument("--config", required=True)
-    ev.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
-    ev.add_argument("--quiet", action="store_true")
+    ev.add_argument("--config", required=True, help="an eval config (configs/eval/*.yaml)")
+    ev.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted config overrides, e.g. episodes=4")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
     sv = sub.add_parser("serve", help="serve a local hf model over an OpenAI-compatible API")
-    sv.add_argument("--model", required=True)
-    sv.add_argument("--adapter", default=None)
-    sv.add_argument("--host", default="127.0.0.1")
-    sv.add_argument("--port", type=int, default=8000)
-    sv.add_argument("--batch-size", type=int, default=16)
-    sv.add_argument("--name", default=None)
+    sv.add_argument("--model", required=True, help="a local model folder")
+    sv.add_argument("--adapter", default=None, help="a LoRA adapter folder to apply")
+    sv.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    sv.add_argument("--port", type=non_negative_int, default=8000, help="port (0: any free one)")
+    sv.add_argument("--batch-size", type=positive_int, default=16, help="requests generated together")
+    sv.add_argument("--name", default=None, help="the model name clients ask for")
     sv.set_defaults(func=_cmd_serve)
     tm = sub.add_parser("tiny-model", help="train a tokenizer on world text and save a tiny Llama model")
-    tm.add_argument("--out", default="runs/tiny-model")
-    tm.add_argument("--episodes", type=int, default=32)
-    tm.add_argument("--rounds", type=int, default=30)
-    tm.add_argument("--vocab", type=int, default=2048)
-    tm.add_argument("--hidden", type=int, default=128)
-    tm.add_argument("--layers", type=int, default=4)
-    tm.add_argument("--seed", type=int, default=0)
+    tm.add_argument("--out", default="runs/tiny-model", help="output folder")
+    tm.add_argument("--episodes", type=positive_int, default=32, help="episodes of text for the tokenizer")
+    tm.add_argument("--rounds", type=positive_int, default=30, help="decision rounds per episode")
+    tm.add_argument("--vocab", type=positive_int, default=2048, help="tokenizer vocabulary size")
+    tm.add_argument("--hidden", type=positive_int, default=128, help="hidden size")
+    tm.add_argument("--layers", type=positive_int, default=4, help="transformer layers")
+    tm.add_argument("--seed", type=int, default=0, help="weights seed")
     tm.set_defaults(func=_cmd_tiny)
+    add_common_flags(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    from jaxworld.cli import run_parsed
-
     return run_parsed(build_parser().parse_args(argv))
 
 

@@ -8,7 +8,11 @@ the observation, the menu) comes in a :class:`Decision`. Two stages per decision
 2. `action_request`: the menu answer. CommPARTNR may write `send a message: ...` in the same answer.
 
 JAX planners (heuristic, oracle, random) are not here: they run inside the jitted program
-(:mod:`agents.rollout`) and can fill any seat of a team.
+(:mod:`jaxworld.policies`) and can fill any seat of a team.
+
+Planners are found by name in a registry: the built-in ones, those added with :func:`register_planner`,
+and those other packages declare under the entry-point group `jaxworld.planners` (the law pipeline's
+`llawco` planner is one), loaded when first asked for.
 """
 
 from __future__ import annotations
@@ -17,12 +21,11 @@ import dataclasses
 import os
 import re
 import string
+from importlib import metadata
 
 from agents.llm.base import Request, Sampling
 
 PROMPT_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "prompts")
-LLM_PLANNERS = ("react", "roco", "coela", "commpartnr", "llawco")
-JAX_PLANNERS = ("heuristic", "oracle", "random")
 MAX_MESSAGE_CHARS = 300
 
 # answers -> (the instruction in the prompt, how the answer slot is shown in a format line)
@@ -31,8 +34,8 @@ ANSWER_RULES = {
     "texts": ("Answer with one option, written exactly as in the list of options.", "<option>"),
 }
 
-_ACTION = re.compile(r"(?:^|\n)\s*action\s*:\s*(.*)", re.I | re.S)
-_THOUGHT = re.compile(r"(?:^|\n)\s*thought\s*:\s*(.*?)(?=\n\s*action\s*:|$)", re.I | re.S)
+_ACTION_LINE = re.compile(r"^[^\S\n]*action\s*:", re.I | re.M)
+_THOUGHT_LINE = re.compile(r"^[^\S\n]*thought\s*:", re.I | re.M)
 
 
 def load_template(name: str, prompt_dir: str | None = None) -> string.Template:
@@ -45,12 +48,23 @@ def load_template(name: str, prompt_dir: str | None = None) -> string.Template:
 
 
 def split_thought(answer: str) -> tuple[str, str]:
-    """(thought, action part) of an answer written as `Thought: ... Action: ...`; else ("", answer)."""
-    m = _ACTION.search(answer or "")
-    if not m:
-        return "", answer or ""
-    t = _THOUGHT.search(answer)
-    return (t.group(1).strip() if t else answer[: m.start()].strip()), m.group(1).strip()
+    """(thought, action part) of an answer written as `Thought: ... Action: ...`; else ("", answer).
+
+    The action part is all after the first line that starts with `Action:` (case and leading blanks
+    ignored); the thought runs from the first `Thought:` line to the next `Action:` line after it (or the
+    end), or is all before the action line when there is none. Matches start only at line starts, so the
+    work is linear in the answer's length."""
+    answer = answer or ""
+    act = _ACTION_LINE.search(answer)
+    if act is None:
+        return "", answer
+    th = _THOUGHT_LINE.search(answer)
+    if th is None:
+        thought = answer[:act.start()]
+    else:
+        nxt = _ACTION_LINE.search(answer, th.end())
+        thought = answer[th.end():nxt.start() if nxt else len(answer)]
+    return thought.strip(), answer[act.end():].strip()
 
 
 def clean_message(text: str) -> str:
@@ -192,15 +206,36 @@ class RoCoPlanner(LLMPlanner):
                             self.sampling, d.seed + 1)
 
 
-PLANNER_CLASSES = {"react": LLMPlanner, "commpartnr": CommPARTNRPlanner, "coela": CoELAPlanner,
-                   "roco": RoCoPlanner}
+ENTRY_POINT_GROUP = "jaxworld.planners"
+_REGISTRY: dict[str, type[LLMPlanner]] = {"react": LLMPlanner, "roco": RoCoPlanner, "coela": CoELAPlanner,
+                                          "commpartnr": CommPARTNRPlanner}
+
+
+def register_planner(name: str, cls: type[LLMPlanner]) -> None:
+    """Make `cls` the planner called `name` (a subclass of LLMPlanner)."""
+    if not (isinstance(cls, type) and issubclass(cls, LLMPlanner)):
+        raise TypeError(f"planner {name!r} must be an LLMPlanner subclass, got {cls!r}")
+    _REGISTRY[name] = cls
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def planner_names() -> tuple[str, ...]:
+    """Every LLM planner that can be asked for by name (registered or declared by an installed package)."""
+    return tuple(dict.fromkeys([*_REGISTRY, *_entry_points()]))
+
+
+def planner_class(name: str) -> type[LLMPlanner]:
+    if name not in _REGISTRY:
+        ep = _entry_points().get(name)
+        if ep is None:
+            raise ValueError(f"unknown planner {name!r}; allowed: {', '.join(planner_names())}")
+        register_planner(name, ep.load())
+    return _REGISTRY[name]
 
 
 def make_planner(name: str, **kwargs) -> LLMPlanner:
-    if name == "llawco":
-        from llawco.inference import LLawCoPlanner
-
-        return LLawCoPlanner(**kwargs)
-    if name not in PLANNER_CLASSES:
-        raise ValueError(f"unknown planner {name!r}; allowed: {', '.join(LLM_PLANNERS + JAX_PLANNERS)}")
-    return PLANNER_CLASSES[name](name=name, **kwargs)
+    """The planner called `name` with its options (ValueError for an unknown name)."""
+    return planner_class(name)(name=name, **kwargs)

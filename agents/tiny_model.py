@@ -26,7 +26,7 @@ SPECIAL = ["<|pad|>", "<|endoftext|>", "<|im_start|>", "<|im_end|>"]
 
 def world_corpus(episodes: int = 32, rounds: int = 30, split: str = "train") -> list[str]:
     """Renderings (both styles) of heuristic episodes: text the tokenizer and pretraining see."""
-    from agents.heuristic import heuristic_policy
+    from jaxworld.policies.heuristic import heuristic_policy
     from jaxworld import dynamics
     from jaxworld import episodes as E
     from jaxworld import types as T

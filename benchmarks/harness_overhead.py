@@ -2,8 +2,7 @@
 
     python benchmarks/harness_overhead.py --batch 1024 --rounds 30
 
-1. decisions/s of the whole loop (render, parse, step) with a scripted backend that answers at once, with
-   the prompts written in this process and with a render worker (side by side);
+1. decisions/s of the whole loop (render, parse, trace, step) with a scripted backend that answers at once;
 2. the `hf` backend on a tiny model: batched generation against one-by-one, at batch 64.
 Prints tables and writes JSON.
 """
@@ -25,55 +24,31 @@ def scripted_answer(request):
     return m.group(1) if m else "A"
 
 
-def harness_rates(batch: int, rounds: int, lanes: int | None = None, modes=("here", "pool")) -> list[dict]:
-    """`rounds` rounds of the harness's own loop (`Harness._rounds`: render, parse, trace, step, write
-    finished episodes), after one round of warm-up (compiling), for each mode: prompts written in this
-    process (`here`) or partly by a render worker (`pool`, jaxworld.text.pool). The modes' loops run the
-    same episodes side by side, round by round in turns, each with its own caches of per-episode text (or
-    the second would find the menus the first built), each round timed up to the end of its step (so that
-    one loop's step does not run beside the other's rendering). A round is one pass over all lanes."""
-    import contextlib
-
-    import jax
-
+def harness_rates(batch: int, rounds: int, lanes: int = 1) -> list[dict]:
+    """`rounds` rounds of the harness's own loop (`Harness.rounds`: render, parse, trace, step, write
+    finished episodes) after one round of warm-up (compiling). A round is one pass over all lanes; a round
+    begins by waiting for the previous step, so the rounds' total leaves out only the last step."""
     from agents.harness import Harness
     from agents.llm.scripted import ScriptedBackend
+    from agents.trace import TraceWriter
     from jaxworld import episodes
-    from jaxworld.text import host as text_host
-    from jaxworld.text.pool import RenderPool
 
-    with tempfile.TemporaryDirectory() as out, contextlib.ExitStack() as stack:
-        runs = []
-        for index, mode in enumerate(modes):
-            text_host._STATIC = cache = {}  # this loop's own StaticText cache
-            pool = stack.enter_context(RenderPool()) if mode == "pool" else None
-            cfg = {"name": "overhead", "split": "train", "episodes": batch, "batch_size": batch, "style": "full",
-                   "agents": [{"planner": "react", "backend": "s"}], "output": os.path.join(out, f"{index}-{mode}"),
-                   "trace_prompts": False}
-            h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)}, lanes=lanes, render_pool=pool)
-            os.makedirs(cfg["output"])
-            shard = stack.enter_context(open(os.path.join(cfg["output"], "traces.jsonl"), "w"))
-            loop = h._rounds(episodes.split_ids("train", batch), shard)
-            stack.callback(loop.close)
-            next(loop)  # warm-up: the first round compiles the step
-            for _ in range(len(h._lanes) - 1):
+    with tempfile.TemporaryDirectory() as out:
+        cfg = {"name": "overhead", "split": "train", "episodes": batch, "batch_size": batch, "style": "full",
+               "agents": [{"planner": "react", "backend": "s"}], "output": out, "trace_prompts": False}
+        h = Harness(cfg, {"s": ScriptedBackend(scripted_answer)}, lanes=lanes)
+        with TraceWriter(out) as writer:
+            loop = h.rounds(episodes.split_ids("train", batch), writer)
+            for _ in range(lanes):  # warm-up: the first round compiles the step
                 next(loop)
-            for lane in h._lanes:  # compile what closing a step uses
-                jax.block_until_ready((h._outcomes(lane.state), h._batch_metrics(lane.state)))
-            runs.append({"mode": mode, "h": h, "loop": loop, "cache": cache, "decisions": 0, "seconds": 0.0,
-                         "worker_share": pool.share if pool else 0.0, "lanes": len(h._lanes)})
-        for r in range(rounds):
-            for run in runs[r % len(runs):] + runs[:r % len(runs)]:
-                h = run["h"]
-                text_host._STATIC = run["cache"]
-                t0 = time.perf_counter()
-                for _ in range(len(h._lanes)):
-                    run["decisions"] += next(run["loop"])
-                jax.block_until_ready([lane.state for lane in h._lanes])
-                run["seconds"] += time.perf_counter() - t0
-    return [{"mode": run["mode"], "worker_share": run["worker_share"], "batch": batch, "rounds": rounds,
-             "lanes": run["lanes"], "decisions": run["decisions"], "seconds": run["seconds"],
-             "decisions_per_s": run["decisions"] / run["seconds"]} for run in runs]
+            decisions = 0
+            t0 = time.perf_counter()
+            for _ in range(rounds * lanes):
+                decisions += next(loop)
+            seconds = time.perf_counter() - t0
+            loop.close()
+    return [{"mode": "here", "batch": batch, "rounds": rounds, "lanes": lanes, "decisions": decisions,
+             "seconds": seconds, "decisions_per_s": decisions / seconds}]
 
 
 def hf_speedup(batch: int, max_tokens: int) -> dict:
@@ -106,7 +81,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1024)
     ap.add_argument("--rounds", type=int, default=30)
-    ap.add_argument("--lanes", type=int, default=None, help="harness lanes (default: the harness's choice)")
+    ap.add_argument("--lanes", type=int, default=1, help="harness lanes")
     ap.add_argument("--hf-batch", type=int, default=64)
     ap.add_argument("--max-tokens", type=int, default=32)
     ap.add_argument("--json", default="benchmarks/results/harness_overhead.json")

@@ -21,23 +21,23 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
     import jax
     import numpy as np
 
-    from agents import rollout
+    from jaxworld import policies, rollout
     from jaxworld import batch as batching
     from jaxworld import episodes
     from jaxworld import types as T
 
-    params = rollout.with_oracle_seats(T.Params(), (agents,))
+    params = policies.with_oracle_seats(T.Params(), (agents,))
     ids = (episodes.split_ids("train", batch))
     specs, _ = batching.pad_to_devices(episodes.specs(ids))
     specs = batching.shard(specs)
     t0 = time.perf_counter()
-    final, m = rollout._run_batch(specs, (agents,), params)
+    final, m = rollout.run_batch(specs, (agents,), params)
     jax.block_until_ready(m)
     compile_s = time.perf_counter() - t0
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        final, m = rollout._run_batch(specs, (agents,), params)
+        final, m = rollout.run_batch(specs, (agents,), params)
         frames = int(np.asarray(m["frames"]).sum())
         best = min(best, time.perf_counter() - t0)
     return {

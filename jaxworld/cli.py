@@ -1,18 +1,21 @@
 """`jaxworld` command line: evaluate JAX agents, list split ids, show a house.
 
     jaxworld eval --split test --episodes 200 --agents heuristic
-    jaxworld eval --split tdw24-test --agents heuristic,random --set move_frames=10
+    jaxworld eval --split tdw24-test --agents heuristic,random move_frames=10
     jaxworld ids tdw24-test
     jaxworld show tw0-f04-p0000007-l1-enough-food
     jaxworld render tw0-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif
     jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
+
+World parameters are given as positional KEY=VALUE items (the same override syntax as every config of
+the project: see jaxworld.config). Bad input ends with one line on stderr and exit code 2 (`--debug`
+shows the traceback).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 
@@ -20,42 +23,46 @@ from jaxworld import types as T
 
 
 def parse_overrides(items: list[str], base: T.Params | None = None) -> T.Params:
-    """Params from `key=value` strings; unknown keys and bad values raise ValueError naming the field."""
-    base = base or T.Params()
-    fields = {f.name: f for f in dataclasses.fields(T.Params)}
-    changes = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise ValueError(f"expected key=value, got {item!r}")
-        if key not in fields:
-            raise ValueError(f"unknown world parameter {key!r}; allowed: {', '.join(fields)}")
-        current = getattr(base, key)
-        try:
-            if isinstance(current, bool):
-                if raw.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                value = raw.lower() in ("true", "1")
-            elif isinstance(current, tuple):
-                value = tuple(int(v) for v in raw.split(",") if v.strip())
-            else:
-                value = int(raw)
-        except ValueError:
-            raise ValueError(f"world parameter {key!r} needs a {type(current).__name__}, got {raw!r}") from None
-        changes[key] = value
-    return base.replace(**changes)
+    """World Params from `key=value` items; unknown keys and bad values raise a ConfigError naming the field."""
+    from jaxworld.config import apply_overrides, world_params
+
+    return world_params(apply_overrides({}, items), base, where="world")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
 
 
 def _cmd_eval(args) -> int:
     import numpy as np
 
-    from agents import rollout
-    from jaxworld import episodes, report
+    from jaxworld import episodes, policies, report, rollout
+    from jaxworld.files import check_writable, write_json_atomic
 
-    params = parse_overrides(args.set)
+    params = parse_overrides(args.overrides)
     agents = tuple(a.strip() for a in args.agents.split(",") if a.strip())
     for name in agents:
-        rollout.get_policy(name)
+        policies.get_policy(name)
+    if args.json:
+        check_writable(args.json)
     ids = episodes.split_ids(args.split, args.episodes, args.start)
     t0 = time.perf_counter()
     metrics = rollout.run(ids, agents, params, batch_size=args.batch_size)
@@ -77,8 +84,7 @@ def _cmd_eval(args) -> int:
                 for i, eid in enumerate(ids)
             ],
         }
-        with open(args.json, "w") as f:
-            json.dump(payload, f, indent=1)
+        write_json_atomic(args.json, payload)
         print(f"wrote {args.json}")
     return 0
 
@@ -94,14 +100,14 @@ def _cmd_ids(args) -> int:
 def _cmd_show(args) -> int:
     from jaxworld import ascii_map
 
-    print(ascii_map.house_text(args.episode_id, parse_overrides(args.set)))
+    print(ascii_map.house_text(args.episode_id, parse_overrides(args.overrides)))
     return 0
 
 
 def _cmd_render(args) -> int:
     from jaxworld import viewer
 
-    params = parse_overrides(args.set)
+    params = parse_overrides(args.overrides)
     agents = tuple(a.strip() for a in args.agents.split(",") if a.strip())
     frames = viewer.record(args.episode_id, agents, params, every=args.every)
     written = viewer.save(frames, params, gif=args.output, png_dir=args.png, fps=args.fps)
@@ -114,7 +120,7 @@ def _cmd_play(args) -> int:
     from jaxworld import play
 
     play.play(args.episode_id, seat=args.seat, partner=args.partner, style=args.style,
-              params=parse_overrides(args.set))
+              params=parse_overrides(args.overrides))
     return 0
 
 
@@ -126,51 +132,74 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="run JAX agents (heuristic, oracle, random) on a split")
     ev.add_argument("--split", default="test", choices=episodes.SPLITS)
-    ev.add_argument("--episodes", type=int, default=None, help="how many (default: the whole split)")
-    ev.add_argument("--start", type=int, default=0, help="first episode index")
+    ev.add_argument("--episodes", type=positive_int, default=None,
+                    help="how many (default: the whole split; 100 for train)")
+    ev.add_argument("--start", type=non_negative_int, default=0, help="first episode index")
     ev.add_argument("--agents", default="heuristic", help="comma-separated, agent i plays name[i %% n]")
-    ev.add_argument("--batch-size", type=int, default=1024)
-    ev.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="world parameters")
+    ev.add_argument("--batch-size", type=positive_int, default=1024, help="episodes per compiled batch")
     ev.add_argument("--json", default=None, help="write per-episode metrics and the summary here")
+    ev.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters, e.g. move_frames=10")
     ev.set_defaults(func=_cmd_eval)
 
     ids = sub.add_parser("ids", help="print the episode ids of a split")
     ids.add_argument("split", choices=episodes.SPLITS)
-    ids.add_argument("--count", type=int, default=None)
-    ids.add_argument("--start", type=int, default=0)
+    ids.add_argument("--count", type=positive_int, default=None, help="how many (default: the whole split)")
+    ids.add_argument("--start", type=non_negative_int, default=0, help="first episode index")
     ids.set_defaults(func=_cmd_ids)
 
     show = sub.add_parser("show", help="print a house as text")
-    show.add_argument("episode_id")
-    show.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    show.add_argument("episode_id", help="an episode id (see `jaxworld ids`)")
+    show.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters")
     show.set_defaults(func=_cmd_show)
 
     render = sub.add_parser("render", help="draw an episode as a GIF and/or PNG frames")
-    render.add_argument("episode_id")
-    render.add_argument("--agents", default="heuristic")
+    render.add_argument("episode_id", help="an episode id (see `jaxworld ids`)")
+    render.add_argument("--agents", default="heuristic", help="comma-separated JAX agents")
     render.add_argument("-o", "--output", default=None, help="GIF path")
     render.add_argument("--png", default=None, help="folder for PNG frames")
-    render.add_argument("--every", type=int, default=10, help="frames between pictures")
-    render.add_argument("--fps", type=int, default=10)
-    render.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    render.add_argument("--every", type=positive_int, default=10, help="frames between pictures")
+    render.add_argument("--fps", type=positive_int, default=10, help="GIF frames per second")
+    render.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters")
     render.set_defaults(func=_cmd_render)
 
     play = sub.add_parser("play", help="play one agent from the terminal")
-    play.add_argument("episode_id")
-    play.add_argument("--seat", type=int, default=0, help="which agent you play (0 = Alice)")
-    play.add_argument("--partner", default="heuristic", choices=("heuristic", "human"))
-    play.add_argument("--style", default="full", choices=("full", "compact"))
-    play.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    play.add_argument("episode_id", help="an episode id (see `jaxworld ids`)")
+    play.add_argument("--seat", type=non_negative_int, default=0, help="which agent you play (0 = Alice)")
+    play.add_argument("--partner", default="heuristic", choices=("heuristic", "human"), help="who plays the other seat")
+    play.add_argument("--style", default="full", choices=("full", "compact"), help="how observations are written")
+    play.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters")
     play.set_defaults(func=_cmd_play)
+    add_common_flags(parser)
     return parser
 
 
+def add_common_flags(parser: argparse.ArgumentParser) -> None:
+    """--version and --debug, as every command line of the project has them."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version("jaxworld")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version} (world v{T.WORLD_VERSION})")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    for action in parser._actions:  # subcommands take --debug too (`jaxworld eval --debug ...`)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                sub.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                                 help="show the traceback of an error")
+
+
 def run_parsed(args) -> int:
-    """Run a parsed subcommand; bad input (a ValueError) is printed as one line and exits with 2."""
+    """Run a parsed subcommand. Bad input (a ValueError, a missing file) is one line on stderr and exit
+    code 2; `--debug` raises it with its traceback instead."""
     try:
         return args.func(args)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except (ValueError, OSError) as e:
+        if getattr(args, "debug", False):
+            raise
+        message = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"error: {message}", file=sys.stderr)
         return 2
 
 

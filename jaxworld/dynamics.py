@@ -46,13 +46,6 @@ def delivered_targets(state: T.State) -> jax.Array:
     return jnp.sum(state.obj_delivered & ~state.obj_is_container).astype(jnp.int32)
 
 
-def no_op(params: T.Params) -> T.Action:
-    """An action that changes nothing (for agents that are not deciding)."""
-    A = params.num_agents
-    z = jnp.zeros(A, jnp.int32)
-    return T.Action(z, z, z, jnp.zeros((A, params.message_len), jnp.uint8), z)
-
-
 def apply_actions(state: T.State, action: T.Action, mask: jax.Array, params: T.Params) -> T.State:
     """Start the commanded skills of the agents in `mask` (others keep what they do).
 

@@ -10,7 +10,7 @@ from typing import Callable
 import jax
 import numpy as np
 
-from agents.heuristic import heuristic_policy
+from jaxworld.policies.heuristic import heuristic_policy
 from jaxworld import dynamics, episodes
 from jaxworld import types as T
 from jaxworld.gym_env import commands_to_action, compiled

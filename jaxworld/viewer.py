@@ -12,7 +12,7 @@ import jax
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from jaxworld import dynamics, episodes
+from jaxworld import dynamics, episodes, policies
 from jaxworld import types as T
 from jaxworld.messages import decode
 
@@ -45,13 +45,6 @@ def _cell_box(x, y, pad=0):
     x0 = MARGIN + x * CELL + pad
     y0 = HEADER + MARGIN + y * CELL + pad
     return (x0, y0, x0 + CELL - 1 - 2 * pad, y0 + CELL - 1 - 2 * pad)
-
-
-def _carrier(s, o):
-    if s.obj_delivered[o]:
-        return -1
-    c = s.obj_in[o]
-    return int(s.obj_holder[c] if c >= 0 else s.obj_holder[o])
 
 
 def draw_state(s, params: T.Params) -> Image.Image:
@@ -165,9 +158,7 @@ def _recent_messages(s) -> dict[int, str]:
 
 @functools.lru_cache(maxsize=8)
 def _recorder(agents: tuple[str, ...], params: T.Params, every: int):
-    from agents import rollout
-
-    policy = rollout.team_policy(agents)
+    policy = policies.team_policy(agents)
     steps = -(-params.max_frames // every)
 
     def run(spec):
@@ -192,9 +183,7 @@ def _recorder(agents: tuple[str, ...], params: T.Params, every: int):
 def record(episode_id: str, agents: tuple[str, ...] = ("heuristic",), params: T.Params = T.Params(),
            every: int = 10) -> list:
     """States of one episode every `every` frames (numpy), until it ends."""
-    from agents import rollout
-
-    params = rollout.with_oracle_seats(params, tuple(agents))
+    params = policies.with_oracle_seats(params, tuple(agents))
     spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
     first, states = jax.device_get(_recorder(tuple(agents), params, every)(spec))
     out = [first]

@@ -23,37 +23,22 @@ import time
 
 import numpy as np
 
+from agents.config import build_backends
+from agents.llm.base import Sampling
 from jaxworld.report import mean_ci
 from llawco import pipeline
+from llawco import studies as S
+from llawco.inference import LLawCoPlanner
+from llawco.laws import load_laws
+from llawco.traces import load_records
+from llawco.sections import VARIANTS, AblateConfig
 
-# name -> (label as in the paper, config keys changed from Full)
-VARIANTS: dict[str, tuple[str, dict]] = {
-    "full": ("LLawCo (Full)", {}),
-    "no_sft": ("w/o SFT", {"sft": None}),
-    "no_sft_rag": ("w/o SFT + RAG", {"sft": None, "rag": True}),
-    "no_laws": ("w/o Laws", {"with_laws": False}),
-    "manual_laws": ("w/ Manual Laws", {"laws_mode": "manual"}),
-    "plus_manual_laws": ("+ Manual Laws", {"laws_mode": "induced+manual"}),
-    "no_filter": ("w/o Filter", {"filter": False}),
-    "manual_laws_inf": ("Manual Laws Inf.", {"inference_laws": "manual"}),
-    "mixed_laws": ("Mixed Laws", {"law_source": "mixed"}),
-}
-DEFAULTS = {"variants": list(VARIANTS), "k": [3, 5, 10], "seeds": [], "output": None, "study_queries": 20}
 METRICS = (("transport_rate", "Comp."), ("success", "Succ."))
 
 
 def ablate_config(cfg: dict) -> dict:
-    spec = {**copy.deepcopy(DEFAULTS), **(cfg.get("ablate") or {})}
-    unknown = sorted(set(spec) - set(DEFAULTS))
-    if unknown:
-        raise ValueError(f"ablate: unknown key(s) {unknown}; allowed: {', '.join(DEFAULTS)}")
-    bad = [v for v in spec["variants"] if v not in VARIANTS]
-    if bad:
-        raise ValueError(f"ablate.variants: unknown {bad}; allowed: {', '.join(VARIANTS)}")
-    if any(not isinstance(k, int) or k < 1 for k in spec["k"]):
-        raise ValueError(f"ablate.k must list positive integers, got {spec['k']!r}")
-    if any(not isinstance(s, int) for s in spec["seeds"]):
-        raise ValueError(f"ablate.seeds must list integers, got {spec['seeds']!r}")
+    """The ablate section of a pipeline config with its defaults, checked against the rest of the config."""
+    spec = AblateConfig.model_validate(cfg.get("ablate") or {}).model_dump()
     if not cfg.get("eval"):
         raise ValueError("ablations need an eval section: the test episodes every variant is measured on")
     if any(VARIANTS[v][1].get("laws_mode", "induced") != "induced" or VARIANTS[v][1].get("inference_laws")
@@ -185,8 +170,6 @@ def _finish(plt, fig, ax, title: str, path: str) -> str:
 
 def studies(cfg: dict, configs: dict[str, tuple[str, dict]], queries: int, backends=None) -> dict:
     """Law stability across seeds, the law frequency in Full's data, and the intervention study."""
-    from llawco import studies as S
-
     out: dict[str, object] = {}
     full = configs.get("full", (None, cfg))[1]
     fp = pipeline.paths(full)
@@ -205,38 +188,30 @@ def studies(cfg: dict, configs: dict[str, tuple[str, dict]], queries: int, backe
 
 def _intervention(cfg: dict, queries: int, backends=None) -> dict:
     """Replace Full's most cited law by the first manual law and count the actions chosen in the first
-    state of the first test episode, over `queries` sampled queries under each law set."""
-    from agents.config import build_backends
-    from agents.llm.base import Sampling
-    from jaxworld import episodes
-    from jaxworld import types as T
-    from jaxworld.text.menu import build_menu
-    from jaxworld.text.render import render
-    from llawco import studies as S
-    from llawco.inference import LLawCoPlanner
-    from llawco.laws import load_laws
-    from llawco.traces import host_episode
-
+    state of the first test episode of Full's evaluation (its traced prompt and menu), over `queries`
+    sampled queries under each law set."""
     p = pipeline.paths(cfg)
     tuned = pipeline.sft_dir(cfg) if cfg["sft"] else None
     eval_cfg = pipeline.eval_config(cfg, pipeline.backbone_model(cfg), tuned)
-    seat = next(s for s in eval_cfg["agents"] if s["planner"] == "llawco")
+    agent, seat = next((i, s) for i, s in enumerate(eval_cfg["agents"]) if s["planner"] == "llawco")
     backend = (backends or build_backends({seat["backend"]: eval_cfg["backends"][seat["backend"]]}))[seat["backend"]]
-    eid = episodes.split_ids(eval_cfg["split"], 1, eval_cfg.get("start", 0))[0]
-    params = T.Params()
-    ep = host_episode(eid)
-    menu = build_menu(ep, 0, allow_message=False)
-    observation = render(ep, 0, params, menu, eval_cfg["style"])
+    first = load_records(p["eval"])[0]
+    d = next((d for d in first.decisions if d.agent == agent and d.prompt and d.menu), None)
+    if d is None:
+        raise ValueError(f"{p['eval']}: episode {first.episode_id} has no traced prompt of agent {agent} "
+                         f"(evaluate with trace_prompts: true)")
     laws = load_laws(p["laws"])
     frequency = S.law_frequency(p["sft_data"]) if os.path.exists(p["sft_data"]) else {}
     target = next((n for n in frequency if any(l.name == n for l in laws)), laws[0].name)
     replaced = S.replace_law(laws, target, load_laws(cfg["manual_laws"])[0])
     options = {k: v for k, v in seat.get("options", {}).items() if k in ("answers", "constrained")}
     sampling = Sampling(temperature=0.7, max_tokens=eval_cfg["sampling"].get("max_tokens", 64))
-    result = {"episode_id": eid, "law": target, "by": replaced[[l.name for l in laws].index(target)].name}
+    result = {"episode_id": first.episode_id, "law": target,
+              "by": replaced[[l.name for l in laws].index(target)].name}
+    menu = S.options_from_lines(d.menu)
     for name, law_set in (("original", laws), ("replaced", replaced)):
         planner = LLawCoPlanner(law_set=law_set, sampling=sampling, **options)
-        r = S.intervention(backend, law_set, observation, menu, queries, sampling, planner=planner)
+        r = S.intervention(backend, law_set, d.prompt, menu, queries, sampling, planner=planner)
         result[name] = {"actions": r.actions, "cited": r.cited}
     return result
 

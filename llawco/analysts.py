@@ -14,9 +14,10 @@ import dataclasses
 import re
 
 from agents.llm.base import Request, Sampling
+from agents.trace import EpisodeRecord
 from agents.planners import load_template
-from llawco.laws import Law, parse_laws
-from llawco.traces import agents_of, command_text, episode_text
+from llawco.laws import Law, laws_text, parse_laws
+from llawco.traces import agents_of, episode_text, history_line
 
 MAX_REASON_CHARS = 600
 
@@ -39,11 +40,11 @@ class LLMAnalyst:
         self.t_align = load_template("llawco_align", self.prompt_dir)
         self.t_reflect = load_template("llawco_reflect", self.prompt_dir)
 
-    def failure_reason(self, rec: dict) -> str:
+    def failure_reason(self, rec: EpisodeRecord) -> str:
         text = _ask(self.backend, self.t_failure, self.sampling, episode=episode_text(rec))
         return " ".join(text.split())[:MAX_REASON_CHARS]
 
-    def success_lesson(self, rec: dict) -> str:
+    def success_lesson(self, rec: EpisodeRecord) -> str:
         """What a successful episode did well and what still cost it (the Mixed Laws variant)."""
         text = _ask(self.backend, self.t_success, self.sampling, episode=episode_text(rec))
         return " ".join(text.split())[:MAX_REASON_CHARS]
@@ -53,17 +54,13 @@ class LLMAnalyst:
         answer = _ask(self.backend, self.t_laws, self.sampling, reasons=listing, k=k)
         return parse_laws(answer, k, tuple(e for e, _ in reasons))
 
-    def aligned(self, rec: dict, laws: list[Law]) -> tuple[bool, str]:
-        from llawco.laws import laws_text
-
+    def aligned(self, rec: EpisodeRecord, laws: list[Law]) -> tuple[bool, str]:
         answer = _ask(self.backend, self.t_align, self.sampling, episode=episode_text(rec), laws=laws_text(laws))
         first = answer.strip().split(None, 1)
         verdict = bool(first) and first[0].strip(".,:;").lower() == "yes"
         return verdict, " ".join(answer.split())[:MAX_REASON_CHARS]
 
     def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0) -> str:
-        from llawco.laws import laws_text
-
         s = dataclasses.replace(self.sampling, temperature=self.sampling.temperature if attempt == 0 else 0.7)
         user = self.t_reflect.safe_substitute(history=history, observation=observation, action=action,
                                               laws=laws_text(laws))
@@ -103,39 +100,46 @@ _INVALID_RESULTS = {"hands_full", "unknown_object", "not_holding", "container_fu
                     "nothing_to_transport", "already_delivered", "invalid"}
 
 
-def detect_patterns(rec: dict) -> collections.Counter:
+def detect_patterns(rec: EpisodeRecord) -> collections.Counter:
     """Counts of each failure pattern in an episode record."""
     found = collections.Counter()
-    decisions = rec["decisions"]
+    decisions = rec.decisions
     grasps = collections.defaultdict(set)
     explored = collections.defaultdict(set)
+    late = _late_frame(rec)
     for d in decisions:
-        cmd, truth, result = d["command"], d.get("truth") or {}, d.get("result")
-        if cmd["skill"] in ("grasp_target", "grasp_container"):
-            grasps[cmd["arg0"]].add(d["agent"])
+        cmd, truth, result = d.command, d.truth, d.result
+        if cmd.skill in ("grasp_target", "grasp_container"):
+            grasps[cmd.arg0].add(d.agent)
         if result == "partner_holds":
             found["same_object"] += 1
-        if cmd["skill"] == "explore" and "room" in truth:
-            explored[truth["room"]].add(d["agent"])
-        if cmd["skill"] == "transport" and truth.get("carrying", 4) < 4 and d["frame"] < 2400:
+        if cmd.skill == "explore" and "room" in truth:
+            explored[truth["room"]].add(d.agent)
+        if cmd.skill == "transport" and truth.get("carrying", 4) < 4 and d.frame < late:
             found["small_trips"] += 1
-        if result in _INVALID_RESULTS or d.get("fallback"):
+        if result in _INVALID_RESULTS or d.fallback:
             found["invalid"] += 1
-        if cmd["skill"] == "wait":
+        if cmd.skill == "wait":
             found["idle"] += 1
     found["same_object"] += sum(1 for agents in grasps.values() if len(agents) > 1)
     found["redundant_explore"] += sum(1 for agents in explored.values() if len(agents) > 1)
-    if not any(d["command"]["skill"] == "grasp_container" for d in decisions):
+    if not any(d.command.skill == "grasp_container" for d in decisions):
         found["no_container"] += 1
     last = {}
     for d in decisions:
-        last[d["agent"]] = d
-    if any((d.get("truth") or {}).get("carrying", 0) > 0 and d["command"]["skill"] != "transport" for d in last.values()):
+        last[d.agent] = d
+    if any(d.truth.get("carrying", 0) > 0 and d.command.skill != "transport" for d in last.values()):
         found["left_in_hand"] += 1
-    messages = sum(1 for d in decisions if d["command"]["skill"] == "send_message")
+    messages = sum(1 for d in decisions if d.command.skill == "send_message")
     if messages > 4:
         found["chatter"] += messages - 4
     return +found
+
+
+def _late_frame(rec: EpisodeRecord) -> int:
+    """The frame after which a trip with less than a full load is no fault: the last fifth of the run's
+    frame budget (its world params are in the record)."""
+    return rec.params["max_frames"] * 4 // 5
 
 
 _REASON_TEXT = {
@@ -168,7 +172,7 @@ class RulesAnalyst:
         if self.thoughts not in ("full", "short"):
             raise ValueError(f"analyst option thoughts must be full or short, got {self.thoughts!r}")
 
-    def failure_reason(self, rec: dict) -> str:
+    def failure_reason(self, rec: EpisodeRecord) -> str:
         found = detect_patterns(rec)
         if not found:
             return "The team ran out of time without a clear coordination error; exploration was too slow."
@@ -176,7 +180,7 @@ class RulesAnalyst:
         parts = [_REASON_TEXT[p].format(n=found[p]) for p in top]
         return ("The episode failed because " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
 
-    def success_lesson(self, rec: dict) -> str:
+    def success_lesson(self, rec: EpisodeRecord) -> str:
         found = detect_patterns(rec)
         if not found:
             return "The team succeeded without a coordination error."
@@ -195,14 +199,14 @@ class RulesAnalyst:
         ranked = sorted(by_pattern, key=lambda p: (-len(by_pattern[p]), list(RULE_LAWS).index(p)))[:k]
         return [Law(*RULE_LAWS[p], tuple(by_pattern[p])) for p in ranked]
 
-    def aligned(self, rec: dict, laws: list[Law]) -> tuple[bool, str]:
+    def aligned(self, rec: EpisodeRecord, laws: list[Law]) -> tuple[bool, str]:
         codes = {code for code, (name, _) in RULE_LAWS.items() if any(l.name == name for l in laws)}
         found = detect_patterns(rec)
         broken = {c: found[c] for c in codes if found.get(c)}
         if not broken:
             return True, "No law is broken."
         names = ", ".join(f"{RULE_LAWS[c][0]} ({n}x)" for c, n in sorted(broken.items()))
-        rate = sum(broken.values()) / max(1, len(rec["decisions"]))
+        rate = sum(broken.values()) / max(1, len(rec.decisions))
         if rate <= self.max_break_rate:
             return True, f"Mostly follows the laws; breaks {names} in {rate:.0%} of its decisions."
         return False, f"Breaks {names} in {rate:.0%} of its decisions."
@@ -229,9 +233,9 @@ def relevant_law(action: str, laws: list[Law]) -> Law:
     return max(laws, key=lambda l: (len(words & set(re.findall(r"[a-z]+", l.description.lower()))), -laws.index(l)))
 
 
-def history_for(rec: dict, agent: int, upto: int) -> str:
-    lines = [f"frame {d['frame']}: {command_text(rec['episode_id'], d['command'])} ({d.get('result', 'running')})"
-             for d in rec["decisions"] if d["agent"] == agent][:upto]
+def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:
+    """The agent's last (at most 10) decisions before its decision number `upto`, one line each."""
+    lines = [history_line(d) for d in rec.of(agent)][:upto]
     return "\n".join(lines[-10:]) or "(none)"
 
 

@@ -12,59 +12,70 @@ The same SFT code as the law pipeline's stage 5 trains it. `evaluate` plays it o
 
 from __future__ import annotations
 
-import copy
 import os
 import random
+from typing import Literal
 
+import pydantic
+
+from agents.config import load_config
+from agents.harness import Harness
+from agents.planners import LLMPlanner
+from jaxworld.config import Section
 from llawco import stages
-from llawco.traces import command_text, load_records
+from llawco.sections import RunSection
+from llawco.sft import SFTConfig, SFTSettings, train
+from llawco.traces import load_records
 
-DEFAULTS = {
-    "dir": None,  # where it is built (default: the pipeline's run_dir/backbone); variants share one
-    "traces": None,  # heuristic traces with prompts (a harness folder); the pipeline's collection by default
-    "answers": "texts",
-    "agents": None,  # only these agents' decisions (None: both)
-    "max_examples": 6000,
-    "seed": 0,
-    "model": {"episodes": 32, "rounds": 30, "vocab_size": 2048, "hidden": 128, "layers": 4},
-    "sft": {"epochs": 1, "batch_size": 16, "learning_rate": 2e-3, "max_length": 768, "prompt_loss_weight": 0.5},
-    "eval": None,  # {config: eval yaml, overrides: [...]}: the backbone's own transport rate
-}
+class ModelShape(Section):
+    """The tiny model built from scratch: its tokenizer corpus (episodes, rounds) and size."""
+
+    episodes: int = pydantic.Field(32, ge=1)
+    rounds: int = pydantic.Field(30, ge=1)
+    vocab_size: int = pydantic.Field(2048, ge=256)
+    hidden: int = pydantic.Field(128, ge=8)
+    layers: int = pydantic.Field(4, ge=1)
 
 
-def backbone_config(spec: dict | None) -> dict:
-    spec = dict(spec or {})
-    unknown = sorted(set(spec) - set(DEFAULTS))
-    if unknown:
-        raise ValueError(f"backbone: unknown key(s) {unknown}; allowed: {', '.join(DEFAULTS)}")
-    cfg = copy.deepcopy(DEFAULTS)
-    for key in ("model", "sft"):
-        cfg[key].update(spec.pop(key, None) or {})
-    cfg.update(spec)
-    if cfg["answers"] not in ("letters", "texts"):
-        raise ValueError(f"backbone.answers must be letters or texts, got {cfg['answers']!r}")
-    return cfg
+_BACKBONE_SFT = {"epochs": 1, "batch_size": 16, "learning_rate": 2e-3, "max_length": 768, "prompt_loss_weight": 0.5}
+
+
+class BackboneConfig(Section):
+    """The `backbone` section of a pipeline config."""
+
+    dir: str | None = None  # where it is built (default: the pipeline's run_dir/backbone); variants share one
+    traces: str | None = None  # heuristic traces with prompts; the pipeline's collection by default
+    answers: Literal["letters", "texts"] = "texts"
+    agents: list[int] | None = None  # only these agents' decisions (None: all)
+    max_examples: int | None = pydantic.Field(6000, ge=1)
+    seed: int = 0
+    model: ModelShape = ModelShape()
+    sft: SFTSettings = SFTSettings(**_BACKBONE_SFT)
+    eval: RunSection | None = None  # the backbone's own transport rate
+
+    @pydantic.field_validator("sft", mode="before")
+    @classmethod
+    def _sft_defaults(cls, v):
+        return {**_BACKBONE_SFT, **v} if isinstance(v, dict) else v
 
 
 def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] | None = None,
                    prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0) -> list[dict]:
     """SFT rows (system, user = the ReAct prompt, assistant = the option chosen) from every traced
     decision with a prompt whose action is on its menu. At most `max_examples`, drawn with `seed`."""
-    from agents.planners import LLMPlanner
-
     planner = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
     system = planner.system()
     rows = []
     for rec in load_records(traces):
-        for d in rec["decisions"]:
-            if not d.get("prompt") or (agents is not None and d["agent"] not in agents):
+        for d in rec.decisions:
+            if not d.prompt or (agents is not None and d.agent not in agents):
                 continue
-            answer = stages.answer_of(d["prompt"], command_text(rec["episode_id"], d["command"]), answers)
+            answer = stages.answer_of(d, answers)
             if answer is None:
                 continue
-            rows.append({"episode_id": rec["episode_id"], "agent": d["agent"],
+            rows.append({"episode_id": rec.episode_id, "agent": d.agent,
                          "messages": [{"role": "system", "content": system},
-                                      {"role": "user", "content": planner.user_prompt(d["prompt"], d["agent"])},
+                                      {"role": "user", "content": planner.user_prompt(d.prompt, d.agent)},
                                       {"role": "assistant", "content": answer}]})
     if not rows:
         raise ValueError(f"{traces}: no decision with a prompt whose action is on its menu "
@@ -77,7 +88,6 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
 def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None) -> str:
     """Tokenizer + random model, then behaviour cloning; returns the trained model's folder."""
     from agents.tiny_model import make_tiny_model
-    from llawco.sft import SFTConfig, train
 
     m = cfg["model"]
     base = make_tiny_model(os.path.join(out, "init"), episodes=m["episodes"], rounds=m["rounds"],
@@ -86,15 +96,12 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None) -> st
                           prompt_dir, cfg["max_examples"], cfg["seed"])
     data = os.path.join(out, "imitation.jsonl")
     stages._write_jsonl(data, rows)
-    train(SFTConfig(model=base, data=data, output=out, lora=False, seed=cfg["seed"], **cfg["sft"]))
+    train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))
     return os.path.join(out, "model")
 
 
 def evaluate(cfg: dict, model: str, out: str, backends=None) -> dict:
     """Play the backbone (ReAct, options scored) as the eval config says; returns the harness results."""
-    from agents.config import load_config
-    from agents.harness import Harness
-
     eval_cfg = load_config(cfg["eval"]["config"], list(cfg["eval"].get("overrides", [])) + [f"output={out}"])
     use_model(eval_cfg, model)
     return Harness(eval_cfg, backends).run(progress=True)

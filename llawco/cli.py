@@ -12,41 +12,71 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
+
+from jaxworld.cli import add_common_flags, run_parsed
 
 STAGES = ("collect", "backbone", "analyze", "laws", "select", "reflect", "sft", "eval")
+COMMANDS = {
+    "run": "the whole chain (then the ablations when the config has an ablate section)",
+    "ablate": "the ablation table: every variant of the ablate section beside Full",
+    "collect": "collect traces with the collect config (resumable)",
+    "backbone": "build the CPU backbone by behaviour cloning",
+    "analyze": "stage 1: a failure reason for each failed episode",
+    "laws": "stage 2: at most K laws from the reasons",
+    "select": "stage 3: keep the successful episodes that follow the laws",
+    "reflect": "stage 4: a law-citing thought for every step of the retained episodes",
+    "sft": "stage 5: fine-tune on the reflected data",
+    "eval": "stage 6: law-guided inference on the test episodes",
+}
 
 
-def main(argv: list[str] | None = None) -> int:
+def _run(args) -> int:
     from llawco.pipeline import load_pipeline_config, run
 
-    p = argparse.ArgumentParser(prog="llawco", description=__doc__.splitlines()[0])
-    p.add_argument("command", choices=("run", "ablate") + STAGES)
-    p.add_argument("--config", required=True)
-    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE")
-    args = p.parse_intermixed_args(argv)  # KEY=VALUE may follow --config
-    try:
-        cfg = load_pipeline_config(args.config, args.overrides)
-        if args.command == "ablate":
-            from llawco.ablate import ablate_config, run as ablate
+    cfg = load_pipeline_config(args.config, args.overrides)
+    if args.command == "ablate":
+        from llawco.ablate import ablate_config, run as ablate
 
-            ablate_config(cfg)  # a bad ablate section fails before hours of work
-            run(cfg)  # the Full chain first (cached: skipped when done)
-            results = ablate(cfg)
-            print(results["table"])
-            print(f"-> {ablate_config(cfg)['output']}/ablations.md")
-            return 0
-        stages = None if args.command == "run" else (args.command,)
-        report = run(cfg, stages)
-        if args.command == "run" and cfg.get("ablate"):
-            from llawco.ablate import run as ablate
+        ablate_config(cfg)  # a bad ablate section fails before hours of work
+        _timed("full chain", lambda: run(cfg))  # cached: skipped when done
+        results = _timed("ablations", lambda: ablate(cfg))
+        print(results["table"])
+        print(f"-> {ablate_config(cfg)['output']}/ablations.md")
+        return 0
+    stages = None if args.command == "run" else (args.command,)
+    report = _timed(args.command, lambda: run(cfg, stages))
+    if args.command == "run" and cfg.get("ablate"):
+        from llawco.ablate import run as ablate
 
-            report["ablate"] = ablate(cfg)["table"]
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        report["ablate"] = _timed("ablations", lambda: ablate(cfg))["table"]
     for stage, what in report.items():
         print(f"{stage}: {what if isinstance(what, str) else json.dumps(what)}")
     return 0
+
+
+def _timed(what: str, fn):
+    t0 = time.perf_counter()
+    out = fn()
+    print(f"[{what}: {time.perf_counter() - t0:.1f} s]", file=sys.stderr)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="llawco", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="commands:\n" + "\n".join(f"  {k:<9} {v}" for k, v in COMMANDS.items()))
+    add_common_flags(p)
+    p.add_argument("command", choices=tuple(COMMANDS), help="what to run (see below)")
+    p.add_argument("--config", required=True, help="a pipeline config (configs/llawco/*.yaml)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted config overrides, e.g. k=3")
+    p.set_defaults(func=_run)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_intermixed_args(argv)  # KEY=VALUE may follow --config
+    return run_parsed(args)
 
 
 if __name__ == "__main__":

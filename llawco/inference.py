@@ -13,7 +13,7 @@ import json
 import re
 
 from agents.llm.base import Request, Sampling
-from agents.planners import Decision, LLMPlanner
+from agents.planners import Decision, LLMPlanner, load_template, register_planner
 from llawco.laws import Law, laws_text, load_laws
 
 
@@ -39,8 +39,6 @@ class LLawCoPlanner(LLMPlanner):
         self._laws_text = laws_text(self.law_set)
         self._index = _ExampleIndex(self.examples, self.max_example_chars) if self.examples else None
         if self._index is not None:
-            from agents.planners import load_template
-
             self._example = load_template(self.example_template, self.prompt_dir)
 
     def user_prompt(self, observation: str, agent: int = 0) -> str:
@@ -62,6 +60,8 @@ class LLawCoPlanner(LLMPlanner):
         return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
                             self.sampling, d.seed, allowed, "Action:" if allowed else None)
 
+
+register_planner("llawco", LLawCoPlanner)
 
 _WORDS = re.compile(r"[A-Za-z_]+|\d+")
 

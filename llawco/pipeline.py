@@ -8,76 +8,86 @@ where it stopped (the harness itself resumes episode by episode).
 
 from __future__ import annotations
 
-import copy
 import os
+from typing import Literal
 
-import yaml
+import pydantic
 
-from llawco import stages
+from agents.config import build_backends, load_config
+from agents.harness import Harness
+from jaxworld.config import ConfigPath, Section, load, validate
+from llawco import backbone, stages
 from llawco.analysts import make_analyst
+from llawco.backbone import BackboneConfig
+from llawco.laws import load_laws, save_laws
+from llawco.sections import AblateConfig, RunSection
+from llawco.sft import SFTConfig, SFTSettings, train
 
-DEFAULTS = {
-    "name": "llawco",
-    "run_dir": "runs/llawco",
-    "traces": None,  # a harness output folder; or `collect` runs one
-    "collect": None,  # {config: eval yaml, overrides: [...]}
-    "tau": 1.0,
-    "k": 5,
-    "analyst": {"kind": "rules"},
-    "filter": True,
-    "reflect_agents": None,  # e.g. [0]: only these agents' steps become SFT data
-    "sft": None,  # SFTConfig fields (model, lora, rank, epochs, ...); data and output are filled in
-    "eval": None,  # {config: eval yaml, overrides: [...]} run with the law planner and the adapter
-    "prompt_dir": None,
-    # A backbone trained here by behaviour cloning (see llawco.backbone); when given, SFT starts from it
-    # and every hf backend of the eval config runs it.
-    "backbone": None,
-    "answers": "letters",  # how the law planner answers the menu: letters, or option texts (small models)
+class AnalystConfig(pydantic.BaseModel):
+    """Who writes reasons, laws, verdicts and thoughts: `rules`, or `llm` with a `backend`; the analyst's
+    own options beside (checked when it is made)."""
+
+    model_config = pydantic.ConfigDict(extra="allow")
+    kind: Literal["rules", "llm"] = "rules"
+
+
+class PipelineConfig(Section):
+    name: str = "llawco"
+    run_dir: str = "runs/llawco"
+    traces: str | None = None  # a harness output folder; or `collect` runs one
+    collect: RunSection | None = None
+    tau: float = pydantic.Field(1.0, ge=0.0, le=1.0)
+    k: pydantic.PositiveInt = 5
+    analyst: AnalystConfig = AnalystConfig()
+    filter: bool = True
+    reflect_agents: list[int] | None = None  # e.g. [0]: only these agents' steps become SFT data
+    sft: SFTSettings | None = None  # data and output are filled in
+    eval: RunSection | None = None  # run with the law planner and the adapter
+    prompt_dir: ConfigPath | None = None
+    # A backbone trained here by behaviour cloning (llawco.backbone); when given, SFT starts from it and
+    # every hf backend of the eval config runs it.
+    backbone: BackboneConfig | None = None
+    answers: Literal["letters", "texts"] = "letters"  # how the law planner answers the menu
     # Law-set variants (the paper's ablations)
-    "laws_mode": "induced",  # induced | manual | induced+manual
-    "manual_laws": None,  # a law file written by hand
-    "inference_laws": None,  # None: the training laws; "manual": the manual file; or a law file path
-    "law_source": "failures",  # failures | mixed (lessons from successful episodes too)
-    "law_seed": None,  # a law-induction seed: the analyst sees a seeded share of the reasons
-    "law_sample": 0.8,
-    "with_laws": True,  # False: w/o Laws (ReAct prompt, no law-citing thought, in training and inference)
-    "rag": False,  # the eval prompt shows the most similar training example (w/o SFT + RAG)
-    "eval_dir": None,  # where the evaluation writes (default run_dir/eval)
-    "register_adapters": False,  # load each tuned adapter into the eval config's vLLM servers before eval
-    "sft_cache": None,  # a folder of trained adapters keyed by their data and settings, shared by variants
-    "ablate": None,  # see llawco.ablate: variants, k values, seeds; `llawco run` runs them after the chain
-}
-CHOICES = {"laws_mode": ("induced", "manual", "induced+manual"), "law_source": ("failures", "mixed"),
-           "answers": ("letters", "texts")}
+    laws_mode: Literal["induced", "manual", "induced+manual"] = "induced"
+    manual_laws: ConfigPath | None = None  # a law file written by hand
+    inference_laws: str | None = None  # None: the training laws; "manual": the manual file; or a law file
+    law_source: Literal["failures", "mixed"] = "failures"  # mixed: lessons from successful episodes too
+    law_seed: int | None = None  # a law-induction seed: the analyst sees a seeded share of the reasons
+    law_sample: float = pydantic.Field(0.8, gt=0.0, le=1.0)
+    with_laws: bool = True  # False: w/o Laws (ReAct prompt, no law-citing thought)
+    rag: bool = False  # the eval prompt shows the most similar training example (w/o SFT + RAG)
+    eval_dir: str | None = None  # where the evaluation writes (default run_dir/eval)
+    register_adapters: bool = False  # load each tuned adapter into the eval config's vLLM servers first
+    sft_cache: str | None = None  # trained adapters keyed by their data and settings, shared by variants
+    ablate: AblateConfig | None = None  # see llawco.ablate; `llawco run` runs them after the chain
+
+    @pydantic.field_validator("inference_laws")
+    @classmethod
+    def _inference_laws(cls, v, info: pydantic.ValidationInfo):
+        if v is None or v == "manual":
+            return v
+        base = (info.context or {}).get("base")
+        return v if base is None or os.path.isabs(v) else os.path.normpath(os.path.join(base, v))
+
+    @pydantic.model_validator(mode="after")
+    def _consistent(self) -> "PipelineConfig":
+        if not (self.traces or self.collect):
+            raise ValueError("give 'traces' (a harness output folder) or 'collect' (an eval config)")
+        if (self.laws_mode != "induced" or self.inference_laws == "manual") and not self.manual_laws:
+            raise ValueError(f"laws_mode {self.laws_mode!r} / inference_laws {self.inference_laws!r} need "
+                             f"manual_laws: a law file")
+        return self
 
 
-def load_pipeline_config(path: str, overrides: list[str] = ()) -> dict:
-    from agents.config import apply_overrides
+def load_pipeline_config(path: str, overrides: list[str] | tuple[str, ...] = ()) -> dict:
+    """A pipeline config file with overrides, validated, as a plain dict (stages hash their settings)."""
+    return load(PipelineConfig, path, overrides).model_dump()
 
-    with open(path, encoding="utf-8") as f:
-        data = yaml.safe_load(f) or {}
-    unknown = sorted(set(data) - set(DEFAULTS))
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {unknown}; allowed: {', '.join(DEFAULTS)}")
-    cfg = apply_overrides({**copy.deepcopy(DEFAULTS), **data}, list(overrides))
-    if not (cfg["traces"] or cfg["collect"]):
-        raise ValueError(f"{path}: give 'traces' (a harness output folder) or 'collect' (an eval config)")
-    if not 0.0 <= float(cfg["tau"]) <= 1.0:
-        raise ValueError(f"tau must be in [0, 1], got {cfg['tau']}")
-    if not isinstance(cfg["k"], int) or cfg["k"] < 1:
-        raise ValueError(f"k must be a positive integer, got {cfg['k']!r}")
-    for key, allowed in CHOICES.items():
-        if cfg[key] not in allowed:
-            raise ValueError(f"{key} must be one of {', '.join(allowed)}, got {cfg[key]!r}")
-    needs_manual = cfg["laws_mode"] != "induced" or cfg["inference_laws"] == "manual"
-    if needs_manual and not cfg["manual_laws"]:
-        raise ValueError(f"laws_mode {cfg['laws_mode']!r} / inference_laws {cfg['inference_laws']!r} need "
-                         f"manual_laws: a law file")
-    if cfg["backbone"] is not None:
-        from llawco.backbone import backbone_config
 
-        cfg["backbone"] = backbone_config(cfg["backbone"])
-    return cfg
+def validate_pipeline_config(cfg: dict, source: str = "config") -> dict:
+    """A pipeline config given as a mapping, validated with defaults filled in."""
+    return validate(PipelineConfig, cfg, source).model_dump()
 
 
 def _analyst(cfg: dict):
@@ -85,8 +95,6 @@ def _analyst(cfg: dict):
     kind = spec.pop("kind", "rules")
     backend = None
     if kind == "llm":
-        from agents.config import build_backends
-
         backend = build_backends({"analyst": spec.pop("backend")})["analyst"]
     return make_analyst(kind, backend, cfg.get("prompt_dir"), **spec)
 
@@ -123,8 +131,6 @@ def sft_dir(cfg: dict) -> str:
 
 
 def _laws_for_training(cfg: dict, induced: list) -> list:
-    from llawco.laws import load_laws
-
     if cfg["laws_mode"] == "induced":
         return induced
     manual = load_laws(cfg["manual_laws"])
@@ -145,9 +151,6 @@ def collect(cfg: dict, backends=None) -> str:
     """Run the collection config (resumable) unless traces are given; returns the traces folder."""
     if cfg["traces"]:
         return cfg["traces"]
-    from agents.config import load_config
-    from agents.harness import Harness
-
     out = paths(cfg)["traces"]
     eval_cfg = load_config(cfg["collect"]["config"], list(cfg["collect"].get("overrides", [])) + [f"output={out}"])
     Harness(eval_cfg, backends).run(progress=True)
@@ -156,8 +159,6 @@ def collect(cfg: dict, backends=None) -> str:
 
 def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, backends=None) -> dict:
     """Run the chain (or the named stages); returns what each stage produced or that it was skipped."""
-    from llawco.laws import save_laws
-
     os.makedirs(cfg["run_dir"], exist_ok=True)
     p = paths(cfg)
     analyst = analyst or _analyst(cfg)
@@ -170,8 +171,6 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     report["traces"] = traces
     model = backbone_model(cfg)
     if cfg["backbone"]:
-        from llawco import backbone
-
         bb = cfg["backbone"]
         bb_traces = bb["traces"] or traces
         if "backbone" in wanted:
@@ -221,8 +220,6 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     if cfg["sft"] and ("sft" in wanted or "eval" in wanted):
         tuned = sft_dir(cfg)
         if "sft" in wanted:
-            from llawco.sft import SFTConfig, train
-
             base = model or cfg["sft"].get("model")
             if not base:
                 raise ValueError("sft.model is missing (or give a backbone): the model to fine-tune")
@@ -238,8 +235,6 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
 def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
     """The eval config of a pipeline config: law planner seats get the law file (and the retrieval data),
     hf backends run the backbone with the tuned adapter; w/o Laws turns law seats into ReAct seats."""
-    from agents.config import load_config
-
     p = paths(cfg)
     overrides = list(cfg["eval"].get("overrides", [])) + [f"output={p['eval']}"]
     eval_cfg = load_config(cfg["eval"]["config"], overrides)
@@ -300,8 +295,6 @@ def register_adapter(base_urls, tuned: str, timeout: float = 60.0) -> str:
 
 
 def evaluate(cfg: dict, model: str | None, tuned: str | None, backends=None) -> dict:
-    from agents.harness import Harness
-
     eval_cfg = eval_config(cfg, model, tuned)
     if tuned and cfg.get("register_adapters"):
         for spec in eval_cfg["backends"].values():

@@ -7,37 +7,45 @@ The adapter is saved with `save_pretrained` so that vLLM can serve it (`--lora-m
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 
-import torch
+import pydantic
+
+from jaxworld.config import Section
 
 IGNORE = -100
 
 
-@dataclasses.dataclass
-class SFTConfig:
-    model: str
-    data: str
-    output: str
+class SFTSettings(Section):
+    """How to fine-tune (the `sft` section of a pipeline config); the model may come from a backbone."""
+
+    model: str | None = None
     lora: bool = True
-    rank: int = 8
-    alpha: int = 16
-    dropout: float = 0.0
+    rank: int = pydantic.Field(8, ge=1)
+    alpha: int = pydantic.Field(16, ge=1)
+    dropout: float = pydantic.Field(0.0, ge=0.0, lt=1.0)
     target_modules: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj")
     # A LoRA on a barely trained base cannot move tied, frozen embeddings far: train the final norm too.
     modules_to_save: tuple[str, ...] = ("norm",)
-    epochs: float = 1.0
-    batch_size: int = 8
-    learning_rate: float = 2e-4
-    max_length: int = 2048
+    epochs: float = pydantic.Field(1.0, gt=0)
+    batch_size: int = pydantic.Field(8, ge=1)
+    learning_rate: float = pydantic.Field(2e-4, gt=0)
+    max_length: int = pydantic.Field(2048, ge=8)
     seed: int = 0
     merge: bool = False
-    max_steps: int = -1
+    max_steps: int = pydantic.Field(-1, ge=-1)  # -1: as many as the epochs give
     # > 0: also learn the prompt text, with this weight on its mean token loss next to the answer's. A model
     # trained from scratch learns to read its observations much sooner this way (behaviour cloning).
-    prompt_loss_weight: float = 0.0
+    prompt_loss_weight: float = pydantic.Field(0.0, ge=0.0)
+
+
+class SFTConfig(SFTSettings):
+    """One fine-tuning run: the settings, the model to start from, the data and the output folder."""
+
+    model: str
+    data: str
+    output: str
 
 
 def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
@@ -59,6 +67,7 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
 
 def _weighted_loss(logits, input_ids, labels, attention_mask, prompt_weight: float):
     """Mean next-token loss on the answer plus `prompt_weight` times the mean loss on the prompt."""
+    import torch
     import torch.nn.functional as F
 
     logits, targets = logits[:, :-1].float(), input_ids[:, 1:]
@@ -78,6 +87,8 @@ def load_rows(path: str) -> list[dict]:
 
 
 def _collate(pad_id: int):
+    import torch
+
     def collate(batch):
         width = max(len(b["input_ids"]) for b in batch)
         ids = torch.full((len(batch), width), pad_id, dtype=torch.long)
@@ -95,6 +106,7 @@ def _collate(pad_id: int):
 
 def train(cfg: SFTConfig) -> str:
     """Fine-tune and save; returns the folder of the adapter (or of the full model)."""
+    import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer, Trainer, TrainingArguments, set_seed
 
     set_seed(cfg.seed)

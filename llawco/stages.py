@@ -10,10 +10,12 @@ import random
 import warnings
 from typing import Callable
 
-from jaxworld.text.menu import MESSAGE_PREFIX
+from agents.planners import LLMPlanner
+from agents.trace import DecisionRecord
 from llawco.analysts import history_for
+from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, LawWarning, cited_law, load_laws, save_laws
-from llawco.traces import command_text, load_records, split
+from llawco.traces import load_records, split
 
 
 # Files in a harness output folder that describe a run (git revision, package versions, table) rather than
@@ -73,10 +75,10 @@ def analyze(traces: str, out: str, analyst, tau: float, mixed: bool = False) -> 
     """Stage 1: a failure reason for each failed episode (rho < tau); with `mixed`, also a lesson from each
     successful one (the Mixed Laws variant). Returns how many rows."""
     failed, good = split(load_records(traces), tau)
-    rows = [{"episode_id": r["episode_id"], "rho": r["metrics"]["transport_rate"], "failed": True,
+    rows = [{"episode_id": r.episode_id, "rho": r.metrics["transport_rate"], "failed": True,
              "reason": analyst.failure_reason(r)} for r in failed]
     if mixed:
-        rows += [{"episode_id": r["episode_id"], "rho": r["metrics"]["transport_rate"], "failed": False,
+        rows += [{"episode_id": r.episode_id, "rho": r.metrics["transport_rate"], "failed": False,
                   "reason": analyst.success_lesson(r)} for r in good]
     _write_jsonl(out, rows)
     return len(rows)
@@ -120,7 +122,7 @@ def select(traces: str, laws_path: str, out: str, analyst, tau: float, use_filte
             aligned, why = True, "successful (laws not used)"
         else:
             aligned, why = analyst.aligned(r, laws)
-        rows.append({"episode_id": r["episode_id"], "aligned": aligned, "reason": why})
+        rows.append({"episode_id": r.episode_id, "aligned": aligned, "reason": why})
     _write_jsonl(out, rows)
     return sum(r["aligned"] for r in rows)
 
@@ -134,9 +136,6 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
     assistant (`Thought: ...` then `Action: ` and the option's letter or text, as `answers` says).
     `with_laws=False` writes the w/o Laws data instead: the ReAct prompt, the action alone.
     """
-    from agents.planners import LLMPlanner
-    from llawco.inference import LLawCoPlanner
-
     laws = load_laws(laws_path) if with_laws else []
     keep = {r["episode_id"] for r in read_jsonl(retained_path) if r["aligned"]}
     planner = (LLawCoPlanner(law_set=laws, answers=answers, prompt_dir=prompt_dir) if with_laws
@@ -144,31 +143,31 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
     system = planner.system()
     rows, dropped, regenerated, unlisted = [], 0, 0, 0
     for rec in load_records(traces):
-        if rec["episode_id"] not in keep:
+        if rec.episode_id not in keep:
             continue
         seen: dict[int, int] = {}
-        for d in rec["decisions"]:
-            a = d["agent"]
+        for d in rec.decisions:
+            a = d.agent
             seen[a] = seen.get(a, 0) + 1
             if agents is not None and a not in agents:
                 continue
-            if not d.get("prompt"):
+            if not d.prompt:
                 continue  # no observation recorded for this step (e.g. a JAX seat without prompts)
-            action = command_text(rec["episode_id"], d["command"])
-            answer = answer_of(d["prompt"], action, answers)
+            action = d.choice.text
+            answer = answer_of(d, answers)
             if answer is None:
                 unlisted += 1  # the action taken is not on the menu shown (e.g. a wait): nothing to imitate
                 continue
             if not with_laws:
-                rows.append({"episode_id": rec["episode_id"], "agent": a, "index": d.get("index"), "law": None,
+                rows.append({"episode_id": rec.episode_id, "agent": a, "index": d.index, "law": None,
                              "messages": [{"role": "system", "content": system},
-                                          {"role": "user", "content": planner.user_prompt(d["prompt"], a)},
+                                          {"role": "user", "content": planner.user_prompt(d.prompt, a)},
                                           {"role": "assistant", "content": answer}]})
                 continue
             history = history_for(rec, a, seen[a] - 1)
             thought, law = None, None
             for attempt in range(2):
-                thought = analyst.reflect(history, d["prompt"], action, laws, attempt)
+                thought = analyst.reflect(history, d.prompt, action, laws, attempt)
                 law = cited_law(thought, laws)
                 if law is not None:
                     break
@@ -176,9 +175,9 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
             if law is None:
                 dropped += 1
                 continue
-            rows.append({"episode_id": rec["episode_id"], "agent": a, "index": d.get("index"), "law": law.name,
-                         "observation": d["prompt"], "messages": [{"role": "system", "content": system},
-                                      {"role": "user", "content": planner.user_prompt(d["prompt"], a)},
+            rows.append({"episode_id": rec.episode_id, "agent": a, "index": d.index, "law": law.name,
+                         "observation": d.prompt, "messages": [{"role": "system", "content": system},
+                                      {"role": "user", "content": planner.user_prompt(d.prompt, a)},
                                       {"role": "assistant", "content": f"Thought: {thought}\nAction: {answer}"}]})
     if not rows:
         raise ValueError(f"reflect: no SFT examples from {len(keep)} retained episodes of {traces} (none was "
@@ -188,17 +187,9 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
     return {"examples": len(rows), "dropped": dropped, "regenerated": regenerated, "unlisted": unlisted}
 
 
-def answer_of(prompt: str, action: str, answers: str = "letters") -> str | None:
-    """How `action` is answered on the menu of a rendered prompt: its letter or its option text;
-    None when the menu does not list it."""
-    action = action.strip()
-    if action.startswith(MESSAGE_PREFIX):
-        return action  # a written-out message: the parser reads it as such
-    for line in prompt.splitlines():
-        letter, _, text = line.partition(". ")
-        if not (letter.isalpha() and letter.isupper() and len(letter) <= 2):
-            continue
-        text = text.strip()
-        if text == action or text.startswith(action + " <"):  # `explore current room <Kitchen> (2000)`
-            return letter if answers == "letters" else text
-    return None
+def answer_of(d: DecisionRecord, answers: str = "letters") -> str | None:
+    """How a traced decision's choice is answered on the menu it was shown: its letter or its option
+    text; None when that menu does not list it (a fallback, a JAX seat's wait)."""
+    if d.choice.letter is None:
+        return None
+    return d.choice.letter if answers == "letters" else d.choice.text

@@ -10,14 +10,17 @@ from __future__ import annotations
 import collections
 import dataclasses
 import json
+import re
 import sys
 
 from agents.llm.base import Sampling
 from agents.planners import Decision, split_thought
+from jaxworld import types as T
 from jaxworld.text import parse as P
-from jaxworld.text.menu import Option
+from jaxworld.text.menu import MESSAGE_PREFIX, Command, Option
 from llawco.inference import LLawCoPlanner
-from llawco.laws import Law, cited_law
+from llawco.laws import Law, cited_law, load_laws
+from llawco.traces import load_records
 
 
 def law_frequency(sft_path: str) -> dict[str, int]:
@@ -57,10 +60,27 @@ def intervention(backend, laws: list[Law], observation: str, menu: list[Option],
     return InterventionResult([l.name for l in laws], n, dict(actions), dict(cited))
 
 
+_LINE = re.compile(r"^([A-Z]{1,2})\. (.+)$")
+_LABEL = re.compile(r"<[^<>]+> \(\d+\)")
+
+
+def options_from_lines(lines: list[str]) -> list[Option]:
+    """A traced menu (its `A. ...` lines) as options that answers can be parsed against. Lines do not say
+    which command each option runs, so every option carries a no-op command: for studies that count the
+    options chosen, never for acting."""
+    out = []
+    for line in lines:
+        m = _LINE.match(line)
+        if m is None:
+            raise ValueError(f"not a menu line: {line!r}")
+        letter, text = m.groups()
+        out.append(Option(letter, text, Command(T.Skill.NONE), tuple(_LABEL.findall(text)),
+                          text == f"{MESSAGE_PREFIX} <your message>"))
+    return out
+
+
 def law_sets_side_by_side(paths: list[str]) -> str:
     """A Markdown table of several law files (e.g. from different induction seeds), one column each."""
-    from llawco.laws import load_laws
-
     sets = [load_laws(p) for p in paths]
     rows = max(len(s) for s in sets)
     head = "| # | " + " | ".join(paths) + " |\n|---|" + "---|" * len(paths)
@@ -71,17 +91,14 @@ def law_sets_side_by_side(paths: list[str]) -> str:
 def first_step_agreement(trace_folders: list[str]) -> dict[tuple[int, int], float]:
     """Pairwise share of (episode, agent) whose first command is the same in two runs (e.g. runs with law
     sets from different induction seeds, on the same test episodes)."""
-    from llawco.traces import load_records
-
     firsts = []
     for folder in trace_folders:
         first = {}
         for rec in load_records(folder):
-            for d in rec["decisions"]:
-                key = (rec["episode_id"], d["agent"])
+            for d in rec.decisions:
+                key = (rec.episode_id, d.agent)
                 if key not in first:
-                    c = d["command"]
-                    first[key] = (c["skill"], c.get("arg0"), c.get("arg1"), c.get("text", ""))
+                    first[key] = d.command.key()
         firsts.append(first)
     out = {}
     for i in range(len(firsts)):

@@ -5,7 +5,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from agents import rollout
+from jaxworld import policies, rollout
 from jaxworld import batch, episodes
 from jaxworld import types as T
 
@@ -49,8 +49,8 @@ def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
     from jaxworld import dynamics
 
     agents = ("oracle", "random")
-    params = rollout.with_oracle_seats(T.Params(max_frames=800), agents)
-    policy = rollout.team_policy(agents)
+    params = policies.with_oracle_seats(T.Params(max_frames=800), agents)
+    policy = policies.team_policy(agents)
 
     def frame_loop(spec):
         key = jax.random.key(0)
@@ -89,7 +89,7 @@ def test_golden_heuristic_trajectories(tdw24, results):
         for i, eid in enumerate(tdw24[:4])
     }
     assert got == GOLDEN, f"golden trajectories changed: {got}"
-    final, _ = rollout._run_batch(batch.shard(episodes.specs(tdw24)), ("heuristic",), T.Params())
+    final, _ = rollout.run_batch(batch.shard(episodes.specs(tdw24)), ("heuristic",), T.Params())
     h = hashlib.sha256()
     for x in (final.agent_pos, final.obj_delivered, final.mem_known, final.mem_pos, final.room_status, final.frame):
         h.update(np.ascontiguousarray(np.asarray(x)).tobytes())

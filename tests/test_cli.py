@@ -1,6 +1,11 @@
 import json
+import os
+
+import pytest
 
 from jaxworld import cli
+
+CPU_DEMO = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "llawco", "cpu_demo.yaml")
 
 
 def test_eval_prints_the_table_and_writes_json(tmp_path, capsys):
@@ -16,8 +21,54 @@ def test_eval_prints_the_table_and_writes_json(tmp_path, capsys):
 def test_bad_input_is_a_clear_error(capsys):
     assert cli.main(["eval", "--agents", "greedy"]) == 2
     assert "unknown JAX agent 'greedy'" in capsys.readouterr().err
-    assert cli.main(["eval", "--set", "view_radius=-3"]) == 2
+    assert cli.main(["eval", "view_radius=-3"]) == 2
     assert "view_radius must be an integer in [0, 64]" in capsys.readouterr().err
+    assert cli.main(["eval", "view_radus=3"]) == 2
+    assert "world.view_radus: unknown world parameter; allowed: num_agents" in capsys.readouterr().err
+    assert cli.main(["eval", "move_frames=abc"]) == 2
+    assert "world.move_frames: must be an integer (got 'abc')" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        cli.main(["eval", "--batch-size", "-3"])
+    assert e.value.code == 2 and "--batch-size: must be an integer >= 1, got -3" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        cli.main(["eval", "--episodes", "0"])
+    assert e.value.code == 2
+
+
+def test_every_cli_has_version_and_debug(capsys):
+    from agents.cli import main as agents_main
+    from llawco.cli import main as llawco_main
+
+    for main in (cli.main, agents_main, llawco_main):
+        with pytest.raises(SystemExit) as e:
+            main(["--version"])
+        assert e.value.code == 0 and "0.1.0" in capsys.readouterr().out
+    assert agents_main(["eval", "--config", "no/such.yaml"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "error: no/such.yaml: no such config file"  # one line, no traceback
+    with pytest.raises(ValueError, match="no such config file"):
+        agents_main(["eval", "--config", "no/such.yaml", "--debug"])
+
+
+def test_config_files_fail_in_one_line(tmp_path, capsys):
+    from agents.cli import main as agents_main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [unclosed\n")
+    assert agents_main(["eval", "--config", str(bad)]) == 2
+    assert "bad.yaml: not valid YAML (line 2" in capsys.readouterr().err
+    bad.write_text("- a list\n")
+    assert agents_main(["eval", "--config", str(bad)]) == 2
+    assert "a config must be a mapping" in capsys.readouterr().err
+    bad.write_text("batch_size: 0\n")
+    assert agents_main(["eval", "--config", str(bad)]) == 2
+    assert "bad.yaml: batch_size: Input should be greater than or equal to 1 (got 0)" in capsys.readouterr().err
+    good = tmp_path / "good.yaml"
+    good.write_text("agents: [{planner: heuristic}]\n")
+    assert agents_main(["eval", "--config", str(good), "episodes=abc"]) == 2
+    assert "episodes: Input should be a valid integer" in capsys.readouterr().err
+    assert agents_main(["eval", "--config", str(good), "episods=3"]) == 2
+    assert "episods: unknown key" in capsys.readouterr().err
 
 
 def test_show_and_ids(capsys):
@@ -33,7 +84,7 @@ def test_llawco_cli_takes_overrides_after_the_config(capsys):
     """Regression: `llawco laws --config X k=3` was refused by argparse (overrides after an option)."""
     from llawco.cli import main
 
-    assert main(["laws", "--config", "configs/llawco/cpu_demo.yaml", "k=0"]) == 2
-    assert "k must be a positive integer, got 0" in capsys.readouterr().err
-    assert main(["ablate", "--config", "configs/llawco/cpu_demo.yaml", "ablate.variants=[w/o all]"]) == 2
-    assert "ablate.variants: unknown ['w/o all']" in capsys.readouterr().err
+    assert main(["laws", "--config", CPU_DEMO, "k=0"]) == 2
+    assert "cpu_demo.yaml: k: Input should be greater than 0 (got 0)" in capsys.readouterr().err
+    assert main(["ablate", "--config", CPU_DEMO, "ablate.variants=[w/o all]"]) == 2
+    assert "ablate.variants.0: Input should be 'full', 'no_sft'" in capsys.readouterr().err

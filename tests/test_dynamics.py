@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from agents.random_agent import random_policy
+from jaxworld.policies.random_agent import random_policy
 from conftest import PARAMS, jitted, one_spec
 from jaxworld import dynamics, episodes, messages
 from jaxworld import types as T
@@ -297,7 +297,7 @@ def test_message_codec_round_trip_and_truncation():
 def _mixed_commands(i, k, s, params):
     """Round i's commands: random or heuristic, and in some rounds scripted ones for everyone (messages,
     empty messages, waits, unknown skills, random put-ins)."""
-    from agents.heuristic import heuristic_policy
+    from jaxworld.policies.heuristic import heuristic_policy
 
     A = params.num_agents
     pol = jax.lax.cond(i % 3 == 0, lambda s: random_policy(k, s, params),
@@ -313,7 +313,7 @@ def _mixed_commands(i, k, s, params):
 
 def _pinned_rollout(specs, keys):
     """Mixed commands (_mixed_commands) for 60 bounded decision rounds, then 40 frames of `step`."""
-    from agents.heuristic import heuristic_policy
+    from jaxworld.policies.heuristic import heuristic_policy
 
     params = PARAMS
 

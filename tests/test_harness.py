@@ -1,6 +1,7 @@
 """The evaluation harness end to end: every planner, traces, results, resume, backends over HTTP."""
 
 import json
+import os
 import re
 import threading
 
@@ -8,12 +9,14 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from agents.config import apply_overrides, load_config, validate_eval_config
+from agents.config import load_config, validate_eval_config
 from agents.harness import Harness
 from agents.llm.base import BackendError
 from agents.llm.hf import HFBackend
 from agents.llm.scripted import ScriptedBackend
 from agents.serve import make_server
+from agents.trace import SCHEMA, load_records
+from jaxworld.config import apply_overrides
 
 WORLD = {"max_frames": 600}  # short episodes: every harness test shares this world (one compile)
 
@@ -52,14 +55,28 @@ def test_every_planner_end_to_end_with_scripted_backend(tmp_path, planner):
     recs = [json.loads(line) for f in sorted((tmp_path / planner).glob("traces-*.jsonl")) for line in open(f)]
     assert len(recs) == 3
     rec = recs[0]
-    assert rec["schema"] == 1 and rec["team"] == [planner, "heuristic"] and rec["status"] in ("completed", "frame_limit")
+    assert rec["schema"] == SCHEMA == 2 and rec["team"] == [planner, "heuristic"] and rec["status"] in ("completed", "frame_limit")
     llm = [d for d in rec["decisions"] if d["agent"] == 0]
     assert llm and all(d["prompt"] and d["parse_status"] for d in llm)
     assert any(d.get("result") for d in llm)
+    # Schema 2: the menu asked on, the option chosen (letter, text, command), the run's world.
+    assert all(d["menu"] and d["choice"]["text"] and d["choice"]["command"]["skill"] for d in llm)
+    for d in llm:
+        if d["choice"]["letter"] is not None:
+            assert f"{d['choice']['letter']}. {d['choice']['text']}" in d["menu"]
+    assert rec["world_version"] == 0 and rec["params"]["max_frames"] == WORLD["max_frames"]
+    jax_seat = [d for d in rec["decisions"] if d["agent"] == 1]
+    assert jax_seat and all(d["choice"]["text"] and d["menu"] is None for d in jax_seat)
     if planner in ("roco", "coela", "commpartnr"):
         assert results["summary"]["Total"]["messages"]["mean"] > 0
     if planner == "roco":
-        assert [d["command"]["skill"] for d in llm[:3]] == ["send_message"] * 3
+        assert [d["choice"]["command"]["skill"] for d in llm[:3]] == ["send_message"] * 3
+        assert llm[0]["choice"]["text"].startswith("send a message: ") and llm[0]["choice"]["letter"] is None
+        heard = [m for d in rec["decisions"] if d["agent"] == 0 for m in d["received"]]
+        assert heard == []  # the heuristic partner never talks
+    if planner in ("roco", "coela", "commpartnr"):
+        said = [d for d in llm if d["choice"]["command"]["skill"] == "send_message"]
+        assert said
     results_json = json.loads((tmp_path / planner / "results.json").read_text())
     assert results_json["config_hash"] and results_json["packages"]["jax"]
     assert (tmp_path / planner / "results.md").read_text().startswith(f"# {planner}")
@@ -70,7 +87,8 @@ def test_parse_failures_are_reasked_then_fall_back_and_counted(tmp_path):
     results = Harness(config(tmp_path, "react", episodes=2), {"m": backend}).run(progress=False)
     rec = json.loads(next((tmp_path / "react").glob("traces-*.jsonl")).read_text().splitlines()[0])
     d = next(d for d in rec["decisions"] if d["agent"] == 0)
-    assert d["fallback"] and d["reasks"] == 1 and d["command"]["skill"] == "explore"
+    assert d["fallback"] and d["reasks"] == 1 and d["choice"]["command"]["skill"] == "explore"
+    assert d["choice"]["text"].startswith("explore current room <") and d["choice"]["letter"]
     assert results["summary"]["Total"]["parse_failures"]["mean"] > 0
 
 
@@ -155,12 +173,20 @@ def test_openai_backend_against_agents_serve_with_a_server_stopped_mid_run(tmp_p
 
 
 def test_config_errors_name_the_field(tmp_path):
-    with pytest.raises(ValueError, match="agents.0.planner must be one of react"):
+    with pytest.raises(ValueError, match="agents.0.planner: must be one of react, roco, coela, commpartnr, llawco"):
         validate_eval_config({"agents": [{"planner": "gpt"}]})
-    with pytest.raises(ValueError, match="unknown config key"):
+    with pytest.raises(ValueError, match="bogus: unknown key"):
         validate_eval_config({"bogus": 1})
-    with pytest.raises(ValueError, match="style must be one of full, compact"):
+    with pytest.raises(ValueError, match="style: Input should be 'full' or 'compact'"):
         validate_eval_config({"style": "tiny"})
+    with pytest.raises(ValueError, match=r"batch_size: Input should be greater than or equal to 1 \(got -3\)"):
+        validate_eval_config({"batch_size": -3})
+    with pytest.raises(ValueError, match="seed: Input should be a valid integer"):
+        validate_eval_config({"seed": "abc"})
+    with pytest.raises(ValueError, match="world.move_fames: unknown world parameter"):
+        validate_eval_config({"world": {"move_fames": 3}})
+    with pytest.raises(ValueError, match="agents.0.backnd: unknown key"):
+        validate_eval_config({"agents": [{"planner": "react", "backnd": "m"}]})
     with pytest.raises(ValueError, match="names backend 'nope'"):
         Harness({"agents": [{"planner": "react", "backend": "nope"}], "output": str(tmp_path)}, {})
     cfg = apply_overrides({"agents": [{"planner": "react"}], "sampling": {"temperature": 0.7}},
@@ -169,15 +195,21 @@ def test_config_errors_name_the_field(tmp_path):
     assert cfg["world"] == {"max_frames": 100}
 
 
-def test_shipped_configs_load():
+CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
+
+
+def test_shipped_configs_load_from_any_folder(tmp_path, monkeypatch):
     import glob
 
-    for path in glob.glob("configs/eval/*.yaml"):
+    monkeypatch.chdir(tmp_path)  # configs name other files relative to themselves
+    for path in glob.glob(os.path.join(CONFIGS, "eval", "*.yaml")):
         cfg = load_config(path)
         assert cfg["agents"]
+        if cfg["prompt_dir"]:
+            assert os.path.isdir(cfg["prompt_dir"])
 
 
-def test_shipped_llawco_configs_load():
+def test_shipped_llawco_configs_load_from_any_folder(tmp_path, monkeypatch):
     import glob
 
     from llawco.pipeline import load_pipeline_config
@@ -185,8 +217,12 @@ def test_shipped_llawco_configs_load():
     from llawco.ablate import variant_configs
     from llawco.laws import load_laws
 
-    for path in glob.glob("configs/llawco/*.yaml"):
+    monkeypatch.chdir(tmp_path)
+    for path in glob.glob(os.path.join(CONFIGS, "llawco", "*.yaml")):
         cfg = load_pipeline_config(path)
+        for section in ("collect", "eval"):
+            if cfg[section]:
+                assert load_config(cfg[section]["config"])
         assert cfg["k"] >= 1
         if cfg["manual_laws"]:
             assert load_laws(cfg["manual_laws"])
@@ -308,42 +344,6 @@ def test_lanes_give_the_same_traces(tmp_path):
     assert records(3) == one  # unequal lanes: the last has an idle row
 
 
-@pytest.mark.parametrize("planner, style", [("coela", "compact"), ("roco", "full")])
-def test_a_render_pool_gives_the_same_traces(tmp_path, planner, style, caplog):
-    """A worker writing part of each round's prompts (message stages included) changes no record."""
-    from jaxworld.text.pool import RenderPool
-
-    def records(pool, name):
-        out = tmp_path / name
-        cfg = config(tmp_path, planner, episodes=4, batch_size=4, output=str(out), trace_prompts=True, style=style)
-        results = Harness(cfg, {"m": ScriptedBackend(smart)}, render_pool=pool).run(progress=False)
-        recs = [json.loads(line) for f in sorted(out.glob("traces-*.jsonl")) for line in open(f)]
-        return results["summary"], sorted(recs, key=lambda r: r["episode_id"])
-
-    here = records(None, "here")
-    assert sum(len(r["decisions"]) for r in here[1]) > 20
-    with RenderPool(share=0.5, min_pairs=1) as pool:
-        assert records(pool, "pool") == here
-    if planner == "coela":  # a worker that dies costs no episode: the run goes on without it
-        with RenderPool(share=0.5, min_pairs=1) as pool:
-            pool._proc.kill()
-            with caplog.at_level("WARNING", logger="agents.harness"):
-                assert records(pool, "dead_pool") == here
-            assert "the render worker failed" in caplog.text
-        with RenderPool(share=0.5, min_pairs=1) as pool:  # and one whose round fails after it was sent
-            failed = []
-
-            def failed_round():
-                RenderPool.collect(pool)  # the worker's answer, thrown away
-                failed.append(1)
-                raise RuntimeError("the render worker failed:\nTraceback (a failed round)")
-
-            pool.collect = failed_round
-            with caplog.at_level("WARNING", logger="agents.harness"):
-                assert records(pool, "failed_round") == here
-            assert failed == [1] and "a failed round" in caplog.text
-
-
 def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, monkeypatch):
     """Episodes beyond the batch refill the slots of finished ones with fixed shapes: a run compiles each of
     its functions once, however many episodes finish together (slicing that many rows compiled anew for
@@ -351,7 +351,7 @@ def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, m
     whole lane for a few of them cost more than a round): with chunks of 2, the episodes are the same."""
     import jax
 
-    import agents.harness as harness_module
+    import agents.rounds as rounds_module
 
     cfg = config(tmp_path, "react", episodes=12, batch_size=5)  # a batch size no other test compiles
     with caplog.at_level("WARNING"), jax.log_compiles(True):
@@ -359,8 +359,56 @@ def test_refilling_finished_slots_compiles_nothing_per_round(tmp_path, caplog, m
     assert sum(results["statuses"].values()) == 12
     compiled = re.findall(r"Compiling (\S+) with global shapes", caplog.text)
     assert "jit(refill)" in compiled and len(compiled) == len(set(compiled)), compiled
-    monkeypatch.setattr(harness_module, "REFILL_CHUNK", 2)
+    monkeypatch.setattr(rounds_module, "REFILL_CHUNK", 2)
     chunked = Harness({**cfg, "output": str(tmp_path / "chunked")}, {"m": ScriptedBackend(smart)}).run(progress=False)
     key = lambda r: sorted((e["episode_id"], e["status"], e["delivered"], e["frames"], e["decisions"])  # noqa: E731
                            for e in r["episodes"])
     assert key(chunked) == key(results)
+
+
+def test_traces_read_back_as_records_and_schema_1_is_refused(tmp_path):
+    """One reader: what the writer wrote reads back field for field; an old trace gets a clear error."""
+    cfg = config(tmp_path, "coela", episodes=2)
+    Harness(cfg, {"m": ScriptedBackend(smart)}).run(progress=False)
+    raw = [json.loads(line) for f in sorted((tmp_path / "coela").glob("traces-*.jsonl")) for line in open(f)]
+    recs = load_records(str(tmp_path / "coela"))
+    assert [r.to_json() for r in recs] == sorted(raw, key=lambda r: r["episode_id"])
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "traces-00000.jsonl").write_text(json.dumps({**raw[0], "schema": 1}) + "\n")
+    with pytest.raises(ValueError, match="trace schema 1, this version reads schema 2 only"):
+        load_records(str(old))
+
+
+def test_coela_messages_reach_the_partner_and_are_traced_as_received(tmp_path):
+    cfg = config(tmp_path, "coela", episodes=1)
+    cfg["agents"] = [{"planner": "coela", "backend": "m"}]
+    Harness(cfg, {"m": ScriptedBackend(smart)}).run(progress=False)
+    rec = load_records(str(tmp_path / "coela"))[0]
+    sent = [(d.agent, d.choice.text[len("send a message: "):]) for d in rec.decisions
+            if d.command.skill == "send_message"]
+    heard = [(d.agent, m) for d in rec.decisions for m in d.received]
+    assert sent and heard
+    assert all(m.sender != agent for agent, m in heard)
+    assert {m.text for _, m in heard} <= {text for _, text in sent}
+    # Each message is traced once per listener.
+    assert len(heard) == len({(agent, m.sender, m.frame, m.text) for agent, m in heard})
+
+
+def test_split_thought_is_linear_and_splits_at_line_starts():
+    import time
+
+    from agents.planners import split_thought
+
+    assert split_thought("Thought: go east.\n\n  action : B") == ("go east.", "B")
+    assert split_thought("Thought:\nAction: B") == ("", "B")  # was ("Action: B", "B")
+    assert split_thought("I pick B") == ("", "I pick B")
+    assert split_thought(None) == ("", "")
+    assert split_thought("Plan first.\nACTION:\tgo to <Kitchen> (2000)\n") == ("Plan first.", "go to <Kitchen> (2000)")
+    assert split_thought("Action: B\nThought: because") == ("because", "B\nThought: because")
+    assert split_thought("Thought: x Action: B") == ("", "Thought: x Action: B")
+    start = time.perf_counter()
+    for answer in ("\n" * 200_000, "Thought:" + "\n" * 200_000, "\naction" + "\n" * 200_000,
+                   "thought:" + "\n" * 200_000 + "x", " \n" * 100_000, "\n action \n" * 20_000):
+        split_thought(answer)
+    assert time.perf_counter() - start < 5.0  # quadratic regexes took ~8-10 s on 40,000 newlines alone

@@ -308,13 +308,23 @@ def test_paired_differences_to_full():
 def test_ablation_config_errors(tmp_path):
     from llawco.ablate import ablate_config
 
-    base = {"run_dir": str(tmp_path), "eval": {"config": "x.yaml"}, "manual_laws": None}
-    with pytest.raises(ValueError, match="ablate.variants: unknown \\['w/o everything'\\]"):
-        ablate_config({**base, "ablate": {"variants": ["w/o everything"]}})
+    from llawco.pipeline import validate_pipeline_config
+
+    base = {"run_dir": str(tmp_path), "eval": {"config": "x.yaml"}, "traces": str(tmp_path)}
+    with pytest.raises(ValueError, match="ablate.variants.0: Input should be 'full', 'no_sft'"):
+        validate_pipeline_config({**base, "ablate": {"variants": ["w/o everything"]}})
     with pytest.raises(ValueError, match="manual_laws"):
-        ablate_config({**base, "ablate": {"variants": ["manual_laws"]}})
-    with pytest.raises(ValueError, match="ablate.k"):
-        ablate_config({**base, "ablate": {"variants": ["full"], "k": [0]}})
+        ablate_config(validate_pipeline_config({**base, "ablate": {"variants": ["manual_laws"]}}))
+    with pytest.raises(ValueError, match="ablate.k.0: Input should be greater than 0"):
+        validate_pipeline_config({**base, "ablate": {"variants": ["full"], "k": [0]}})
+    with pytest.raises(ValueError, match="ablate.kk: unknown key"):
+        validate_pipeline_config({**base, "ablate": {"kk": [1]}})
+    with pytest.raises(ValueError, match="sft.rnak: unknown key"):
+        validate_pipeline_config({**base, "sft": {"rnak": 4}})
+    with pytest.raises(ValueError, match="backbone.model.hiden: unknown key"):
+        validate_pipeline_config({**base, "backbone": {"model": {"hiden": 4}}})
+    with pytest.raises(ValueError, match="give 'traces'"):
+        validate_pipeline_config({"run_dir": str(tmp_path)})
 
 
 def test_imitation_rows_answer_with_an_option_of_their_menu(traces):
@@ -335,9 +345,10 @@ def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
     """A tiny backbone built by behaviour cloning loads and plays through the harness (no quality claim)."""
     from llawco import backbone
 
-    cfg = backbone.backbone_config({"max_examples": 24, "model": {"episodes": 2, "rounds": 3, "hidden": 32,
-                                                                  "layers": 2, "vocab_size": 600},
-                                    "sft": {"max_steps": 3, "batch_size": 4, "max_length": 768}})
+    cfg = backbone.BackboneConfig.model_validate(
+        {"max_examples": 24, "model": {"episodes": 2, "rounds": 3, "hidden": 32, "layers": 2, "vocab_size": 600},
+         "sft": {"max_steps": 3, "batch_size": 4, "max_length": 768}}).model_dump()
+    assert cfg["sft"]["prompt_loss_weight"] == 0.5  # the backbone's defaults under what is given
     model = backbone.build(cfg, traces, str(tmp_path / "bb"))
     evaluate = {"name": "bb", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
                 "agents": [{"planner": "react", "backend": "m", "options": {"constrained": True, "answers": "texts"}},
@@ -348,8 +359,10 @@ def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
     results = backbone.evaluate({**cfg, "eval": {"config": str(tmp_path / "eval.yaml")}}, model, str(tmp_path / "ev"))
     assert results["statuses"]["backend_error"] == 0
     assert results["summary"]["Total"]["parse_failures"]["mean"] == 0.0  # decoding stays on the menu
-    with pytest.raises(ValueError, match="backbone: unknown key"):
-        backbone.backbone_config({"epochs": 3})
+    from llawco.pipeline import validate_pipeline_config
+
+    with pytest.raises(ValueError, match="backbone.epochs: unknown key"):
+        validate_pipeline_config({"traces": str(tmp_path), "backbone": {"epochs": 3}})
 
 
 def test_tuned_adapters_are_registered_with_served_models(tmp_path):
@@ -418,7 +431,7 @@ def test_reflect_with_nothing_retained_is_a_clear_error(tmp_path, traces):
     from llawco.traces import load_records
 
     save_laws(str(tmp_path / "laws.yaml"), LAWS)
-    rows = [{"episode_id": r["episode_id"], "aligned": False, "reason": "breaks"} for r in load_records(traces)]
+    rows = [{"episode_id": r.episode_id, "aligned": False, "reason": "breaks"} for r in load_records(traces)]
     stages._write_jsonl(str(tmp_path / "kept.jsonl"), rows)
     with pytest.raises(ValueError, match="no SFT examples from 0 retained episodes.*max_break_rate"):
         stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), str(tmp_path / "sft.jsonl"),

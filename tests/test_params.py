@@ -35,9 +35,13 @@ def test_params_are_hashable_for_jit():
 def test_overrides_parse_types_and_reject_bad_values():
     p = parse_overrides(["move_frames=5", "auto_reset=true", "omniscient=0,1"])
     assert (p.move_frames, p.auto_reset, p.omniscient) == (5, True, (0, 1))
-    with pytest.raises(ValueError, match="unknown world parameter 'moves'"):
+    with pytest.raises(ValueError, match="world.moves: unknown world parameter; allowed: num_agents"):
         parse_overrides(["moves=5"])
-    with pytest.raises(ValueError, match="'move_frames' needs a int, got 'fast'"):
+    with pytest.raises(ValueError, match=r"world.move_frames: must be an integer \(got 'fast'\)"):
         parse_overrides(["move_frames=fast"])
-    with pytest.raises(ValueError, match="expected key=value"):
+    with pytest.raises(ValueError, match="world.auto_reset: must be true or false"):
+        parse_overrides(["auto_reset=maybe"])
+    with pytest.raises(ValueError, match="override must be key=value"):
         parse_overrides(["move_frames"])
+    with pytest.raises(ValueError, match="view_radius must be an integer in"):
+        parse_overrides(["view_radius=-1"])

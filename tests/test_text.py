@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.heuristic import heuristic_policy
-from agents.random_agent import random_policy
+from jaxworld.policies.heuristic import heuristic_policy
+from jaxworld.policies.random_agent import random_policy
 from conftest import PARAMS
 from jaxworld import dynamics, episodes
 from jaxworld import types as T

@@ -4,20 +4,20 @@
 # llawco run --config configs/llawco/cpu_demo.yaml
 name: cpu_demo
 run_dir: runs/llawco/cpu_demo
-collect: {config: configs/eval/collect_heuristic.yaml, overrides: [episodes=192]}
+collect: {config: ../eval/collect_heuristic.yaml, overrides: [episodes=192]}
 backbone:
   max_examples: 8000
   sft: {epochs: 1, batch_size: 16, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
-  eval: {config: configs/eval/backbone_cpu.yaml}
+  eval: {config: ../eval/backbone_cpu.yaml}
 tau: 0.8
 k: 5
 answers: texts
 analyst: {kind: rules, thoughts: short, max_break_rate: 0.3}  # heuristic teams break a law in ~1 of 3 decisions: keep the better 40%
 reflect_agents: [0]
-manual_laws: configs/laws/manual.yaml
+manual_laws: ../laws/manual.yaml
 # Full fine-tuning: a LoRA on this 1.1 M model did not learn the thought format in a CPU budget (measured).
 sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.001, max_length: 1024, max_steps: 40}
-eval: {config: configs/eval/llawco_cpu.yaml}
+eval: {config: ../eval/llawco_cpu.yaml}
 sft_cache: runs/llawco/cpu_demo/sft-cache
 ablate:
   variants: [full, no_sft, no_sft_rag, no_laws, manual_laws, plus_manual_laws, no_filter, manual_laws_inf, mixed_laws]

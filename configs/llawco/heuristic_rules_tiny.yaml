@@ -3,10 +3,10 @@
 # Build the model first: agents tiny-model --out runs/tiny-model
 name: heuristic_rules_tiny
 run_dir: runs/llawco/heuristic_rules_tiny
-collect: {config: configs/eval/collect_heuristic.yaml, overrides: [episodes=64]}
+collect: {config: ../eval/collect_heuristic.yaml, overrides: [episodes=64]}
 tau: 0.8
 k: 5
 analyst: {kind: rules, max_break_rate: 0.3}  # heuristic teams break a law in ~1 of 3 decisions
 reflect_agents: [0]
 sft: {model: runs/tiny-model, lora: true, rank: 8, alpha: 16, epochs: 1, batch_size: 8, max_length: 1024}
-eval: {config: configs/eval/llawco_tiny.yaml}
+eval: {config: ../eval/llawco_tiny.yaml}

@@ -5,7 +5,7 @@
 # Variants without SFT ask the base model (backends.vllm.model) itself.
 name: paper_setting
 run_dir: runs/llawco/paper
-collect: {config: configs/eval/react_vllm.yaml, overrides: [split=train, episodes=500]}
+collect: {config: ../eval/react_vllm.yaml, overrides: [split=train, episodes=500]}
 tau: 1.0
 k: 5
 analyst:
@@ -14,10 +14,10 @@ analyst:
 sft: {model: /models/Qwen3-14B, lora: true, rank: 16, alpha: 32, epochs: 2, batch_size: 4, max_length: 4096}
 sft_cache: runs/llawco/paper/sft-cache
 register_adapters: true
-eval: {config: configs/eval/coela_vllm.yaml, overrides: [agents.0.planner=llawco, agents.1.planner=llawco]}
+eval: {config: ../eval/coela_vllm.yaml, overrides: [agents.0.planner=llawco, agents.1.planner=llawco]}
 # The paper's ablations (they follow `llawco run`; or `llawco ablate --config ...`): every variant on the
 # same test episodes.
-manual_laws: configs/laws/manual.yaml
+manual_laws: ../laws/manual.yaml
 ablate:
   variants: [full, no_sft, no_sft_rag, no_laws, manual_laws, plus_manual_laws, no_filter, manual_laws_inf, mixed_laws]
   k: [3, 5, 10]

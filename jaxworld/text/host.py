@@ -37,6 +37,9 @@ _ARRAY_ONLY = frozenset({"msg_bytes"})
 # Layout of an agent record (see agent_records): a fixed head, then per-room, history and partner blocks.
 HEAD = ("here", "frame", "msg_count", "hand0", "hand1", "inside0", "inside1", "lying_targets",
         "lying_containers", "delivered", "n_hist")
+# Named positions of the head: read a record as rec[HERE], rec[HAND0], ... (never by unpacking).
+(HERE, FRAME, MSG_COUNT, HAND0, HAND1, INSIDE0, INSIDE1, LYING_TARGETS, LYING_CONTAINERS, DELIVERED,
+ N_HIST) = range(len(HEAD))
 STATUS = len(HEAD)  # room_status[r], r < MAX_ROOMS
 FOUND = STATUS + T.MAX_ROOMS  # bit mask of the objects the agent saw lying in room r
 HIST = FOUND + T.MAX_ROOMS  # (frame, skill, arg0, arg1, outcome) of its last skills, oldest first
@@ -48,7 +51,7 @@ _BIT = np.int64(1) << np.arange(T.NUM_OBJECTS, dtype=np.int64)
 
 
 def _mask(x: np.ndarray) -> np.ndarray:
-    """bool[..., O] -> int64[...] bit mask (bit o set when x[..., o]). (A matmul: far faster than
+    """bool[..., O] -> int64[...] bit mask (bit o set when x[..., o]). (A matmul, not
     np.packbits along a short last axis.)"""
     return x.astype(np.int64) @ _BIT
 
@@ -184,7 +187,7 @@ def static_text(key: bytes, ep: dict) -> StaticText:
 @contextlib.contextmanager
 def no_gc_pauses():
     """Pause the cyclic garbage collector: a round builds many small acyclic containers, and a
-    collection in the middle walks all of them (measured: 3-10x slower rounds). Refcounting still
+    collection in the middle walks all of them (see BENCHMARKS.md). Refcounting still
     frees everything; the previous GC state is restored."""
     was_enabled = gc.isenabled()
     gc.disable()

@@ -8,7 +8,7 @@ import numpy as np
 
 from jaxworld import messages
 from jaxworld import types as T
-from jaxworld.text.host import BITS, StaticText
+from jaxworld.text.host import BITS, HAND0, HAND1, HERE, INSIDE0, INSIDE1, LYING_CONTAINERS, LYING_TARGETS, StaticText
 
 MESSAGE_PREFIX = "send a message:"
 
@@ -57,14 +57,6 @@ def letters(n: int) -> list[str]:
     return _LETTERS[:n] if n <= len(_LETTERS) else [_letter(i) for i in range(n)]
 
 
-def room_label(ep: dict, r: int) -> str:
-    return ep["room_labels"][r]
-
-
-def object_label(ep: dict, o: int) -> str:
-    return ep["obj_labels"][o]
-
-
 _TRANSPORT = ("transport objects I'm holding to the bed", Command(T.Skill.TRANSPORT), (), False)
 _OPEN_MESSAGE = (f"{MESSAGE_PREFIX} <your message>", Command(T.Skill.SEND_MESSAGE), (), True)
 _EXPLORE = Command(T.Skill.EXPLORE)
@@ -101,7 +93,7 @@ def _letter_at(i: int) -> str:
     return _LETTERS[i] if i < len(_LETTERS) else _letter(i)
 
 
-_new = tuple.__new__  # Option(...) through its generated __new__ costs twice as much
+_new = tuple.__new__  # skips Option's generated __new__ (menus are built for every decision)
 
 
 def _options(start: int, entries: list[tuple]) -> tuple[tuple[Option, ...], str]:
@@ -118,7 +110,7 @@ def _options(start: int, entries: list[tuple]) -> tuple[tuple[Option, ...], str]
 # position included, for the letters): the same objects serve every round and every agent whose menu has
 # that block there, so that a menu costs a few look-ups and allocates almost nothing, and its lines are a
 # join of a few strings instead of a format per option. A block built anew takes its entries from the
-# memos above (a few us; building every option afresh cost three times as much).
+# memos above rather than building every option afresh.
 def _room_block(st: StaticText, here: int) -> tuple[tuple[Option, ...], str]:
     """Go to every other room, then explore this one: always the head of the menu (letters from A)."""
     go_to = st.memos[_go_to]
@@ -147,6 +139,32 @@ def _open_message(st: StaticText, pos: int) -> Option:
     return Option(_letter_at(pos), *_OPEN_MESSAGE)
 
 
+def option_text(ep: dict, a: int, cmd: Command) -> str:
+    """A command in the menu's words, as agent `a`'s menu would write it now (whether or not it lists it):
+    explore names the agent's room, a message carries its text; arguments that name nothing are said so."""
+    st = ep["static"]
+    skill, arg0, arg1 = int(cmd.skill), int(cmd.arg0), int(cmd.arg1)
+    room_ok = 0 <= arg0 < T.MAX_ROOMS and st.room_valid[arg0]
+    obj_ok = [0 <= x < T.NUM_OBJECTS for x in (arg0, arg1)]
+    if skill == T.Skill.GO_TO:
+        return st.memos[_go_to][arg0][0] if room_ok else f"go to room #{arg0}"
+    if skill == T.Skill.EXPLORE:
+        return st.memos[_explore][ep.record(a)[HERE]][0]
+    if skill == T.Skill.GRASP_TARGET:
+        return st.memos[_grasp_target][arg0][0] if obj_ok[0] else f"go grasp target object #{arg0}"
+    if skill == T.Skill.GRASP_CONTAINER:
+        return st.memos[_grasp_container][arg0][0] if obj_ok[0] else f"go grasp container #{arg0}"
+    if skill == T.Skill.PUT_IN:
+        return st.memos[_put_in][arg0, arg1][0] if all(obj_ok) else f"put object #{arg0} into container #{arg1}"
+    if skill == T.Skill.TRANSPORT:
+        return _TRANSPORT[0]
+    if skill == T.Skill.SEND_MESSAGE:
+        return f"{MESSAGE_PREFIX} {cmd.text}"
+    if skill == T.Skill.WAIT:
+        return "wait"
+    return "an invalid action"
+
+
 def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None = None) -> list[Option]:
     """Options for agent `a` of one host episode (see HostBatch.episode), in a fixed order:
     rooms, explore, targets, containers, put-in, transport, message.
@@ -163,7 +181,9 @@ def build_menu_with_lines(ep: dict, a: int, allow_message: bool = True, message:
     render.render_body for a prompt without them)."""
     st = ep["static"]
     memos = st.memos
-    here, _, _, hand0, hand1, inside0, inside1, targets, containers = ep.record(a)[:9]  # host.HEAD
+    rec = ep.record(a)
+    here, hand0, hand1, inside0, inside1 = rec[HERE], rec[HAND0], rec[HAND1], rec[INSIDE0], rec[INSIDE1]
+    targets, containers = rec[LYING_TARGETS], rec[LYING_CONTAINERS]
     options, lines = memos[_room_block][here]
     menu, texts = list(options), [lines]
     free = (hand0 == -1) + (hand1 == -1)

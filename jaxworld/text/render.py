@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from jaxworld import types as T
 from jaxworld.messages import decode
-from jaxworld.text.host import BITS, FOUND, HEAD, HIST, SEEN, STATUS, StaticText
+from jaxworld.text.host import (BITS, DELIVERED, FOUND, FRAME, HAND0, HERE, HIST, MSG_COUNT, N_HIST, SEEN, STATUS,
+                                StaticText)
 from jaxworld.text.menu import Option, menu_lines
 
 STYLES = ("full", "compact")
@@ -27,11 +28,6 @@ _FIXED_TEXT = {
 }
 _OUTCOME_FULL = {int(k): v for k, v in T.OUTCOME_TEXT.items()}
 _OUTCOME_SHORT = {int(o): o.name.lower() for o in T.Outcome}
-
-
-def goal_text(ep: dict) -> str:
-    """`Transport 3 apples, 2 bananas, ... to the bed.`"""
-    return ep["static"].goal
 
 
 def _safe_label(st: StaticText, kind: str, index: int) -> str:
@@ -97,20 +93,32 @@ def dialogue(ep: dict, a: int, params: T.Params, last: int = DIALOGUE_LAST) -> l
     return out[-last:]
 
 
-_N_HIST = HEAD.index("n_hist")
+def received_messages(ep: dict, a: int, params: T.Params) -> list[tuple[int, int, int, str]]:
+    """(number, sender, frame, text) of the messages agent a has received and still holds, oldest first;
+    `number` counts the episode's messages from 0, so it names a message across decisions."""
+    count, cap = ep["msg_count"], params.message_capacity
+    out = []
+    for n in range(max(0, count - cap), count):
+        slot = n % cap
+        if ep["msg_received"][a][slot] and ep["msg_sender"][slot] != a:
+            out.append((n, ep["msg_sender"][slot], ep["msg_frame"][slot],
+                        decode(ep["msg_bytes"][slot], ep["msg_len"][slot])))
+    return out
+
+
 
 
 def _history(st: StaticText, rec: list[int]) -> list[tuple[int, str, int]]:
     """(frame started, action text, outcome) of the last HISTORY_LEN skills in an agent record, oldest first."""
     return [(rec[i], _action_text(st, rec[i + 1], rec[i + 2], rec[i + 3]), rec[i + 4])
-            for i in range(HIST, HIST + 5 * rec[_N_HIST], 5)]
+            for i in range(HIST, HIST + 5 * rec[N_HIST], 5)]
 
 
 def _history_lines(st: StaticText, rec: list[int], full: bool, last: int) -> list[str]:
     """The last `last` entries of _history as lines of the full or the compact style; the hot loop of a
     prompt, so without the intermediate tuples and with f-strings (twice as fast as str.format)."""
     texts = st.one_arg_texts or _fill_one_arg_texts(st)
-    end = HIST + 5 * rec[_N_HIST]
+    end = HIST + 5 * rec[N_HIST]
     out = []
     for i in range(max(HIST, end - 5 * last), end, 5):
         skill, arg0 = rec[i + 1], rec[i + 2]
@@ -138,12 +146,11 @@ def _labels(st: StaticText, mask: int) -> list[str]:
     return [labels[o] for o in BITS[mask]]
 
 
-_HANDS = HEAD.index("hand0")
 
 
 def _held(st: StaticText, rec: list[int]) -> list[tuple[str, list[str]] | None]:
     """[(object label, [content labels])] for each hand (None when empty)."""
-    h0, h1, in0, in1 = rec[_HANDS:_HANDS + 4]
+    h0, h1, in0, in1 = rec[HAND0:HAND0 + 4]
     return [None if h < 0 else (st.obj_labels[h], _labels(st, inside)) for h, inside in ((h0, in0), (h1, in1))]
 
 
@@ -157,7 +164,7 @@ def _full_lines(ep: dict, a: int, params: T.Params) -> list[str]:
     """The lines of the full style, up to the heading of the menu."""
     st, rec = ep["static"], ep.record(a)
     rooms = st.room_labels
-    here, frame, msg_count, _, _, _, _, _, _, delivered, _ = rec[:STATUS]
+    here, frame, msg_count, delivered = rec[HERE], rec[FRAME], rec[MSG_COUNT], rec[DELIVERED]
     status, found = rec[STATUS:FOUND], rec[FOUND:HIST]
     partners = [b for b in range(ep.n_agents) if b != a]
     team = " and ".join([_name(b) for b in partners]) or "nobody"
@@ -171,7 +178,7 @@ def _full_lines(ep: dict, a: int, params: T.Params) -> list[str]:
            if delivered else "As far as I know nothing has been delivered yet."),
     ]
     hand_text = []
-    for side, h, item in zip(("left", "right"), rec[_HANDS:_HANDS + 2], _held(st, rec)):
+    for side, h, item in zip(("left", "right"), rec[HAND0:HAND0 + 2], _held(st, rec)):
         if item is None:
             hand_text.append(f"nothing in my {side} hand")
         else:
@@ -206,7 +213,7 @@ def _compact_lines(ep: dict, a: int, params: T.Params) -> list[str]:
     """The lines of the compact style, up to the heading of the menu."""
     st, rec = ep["static"], ep.record(a)
     rooms = st.room_labels
-    here, frame, msg_count, _, _, _, _, _, _, delivered, _ = rec[:STATUS]
+    here, frame, msg_count, delivered = rec[HERE], rec[FRAME], rec[MSG_COUNT], rec[DELIVERED]
     status, found = rec[STATUS:FOUND], rec[FOUND:HIST]
     hands = ["-" if item is None else item[0] + (f"[{' '.join(item[1])}]" if item[1] else "")
              for item in _held(st, rec)]

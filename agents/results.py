@@ -1,0 +1,75 @@
+"""A run's results: the summary table over its episodes and the provenance that makes it reproducible
+(config and its hash, git revision, package versions, world version), written atomically."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+from importlib import metadata
+
+import numpy as np
+
+from agents.trace import STATUSES, EpisodeRecord
+from jaxworld import report
+from jaxworld.files import write_json_atomic, write_text_atomic
+
+HARNESS_COLUMNS = report.COLUMNS + (
+    ("tokens", "Tokens", 0),
+    ("parse_failures", "Parse fail", 2),
+    ("llm_calls", "LLM calls", 1),
+)
+# Keys that say how many episodes run, where and how fast: not what decides their outcomes.
+_NOT_HASHED = ("episodes", "start", "output", "batch_size", "name", "round_frames", "_path")
+
+
+def config_hash(cfg: dict) -> str:
+    """Hash of what determines the episodes' outcomes (not how many, nor where they are written)."""
+    keep = {k: v for k, v in cfg.items() if k not in _NOT_HASHED}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def git_revision() -> str | None:
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                              timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for name in ("jaxworld", "jax", "jaxlib", "numpy", "torch", "transformers", "peft", "openai", "gymnasium"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def write_results(cfg: dict, digest: str, team: list[str], world_version: int, ids: list[str],
+                  records: dict[str, EpisodeRecord]) -> dict:
+    """results.json and results.md of the episodes `ids` found in `records`; returns the results with the
+    Markdown table under "table"."""
+    rows = [records[e] for e in ids if e in records]
+    present = [r.episode_id for r in rows]
+    keys = [k for k, _, _ in HARNESS_COLUMNS]
+    metrics = {k: np.array([r.metrics.get(k, 0) for r in rows], float) for k in keys}
+    summary = report.summarize(present, metrics, HARNESS_COLUMNS) if present else {}
+    label = "+".join(team)
+    results = {
+        "config": cfg, "config_hash": digest, "git_revision": git_revision(),
+        "packages": package_versions(), "world_version": world_version,
+        "statuses": {s: sum(r.status == s for r in rows) for s in STATUSES},
+        "summary": summary,
+        "episodes": [{"episode_id": r.episode_id, "status": r.status, **r.metrics} for r in rows],
+    }
+    out = cfg["output"]
+    write_json_atomic(os.path.join(out, "results.json"), results)
+    table = report.markdown_table({label: summary}, HARNESS_COLUMNS) if summary else "(no episodes)"
+    write_text_atomic(os.path.join(out, "results.md"),
+                      f"# {cfg['name']}\n\n{table}\n\nStatuses: {results['statuses']}\n")
+    results["table"] = table
+    return results

@@ -1,0 +1,40 @@
+"""Config sections shared by the pipeline's stages."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import pydantic
+
+from jaxworld.config import ConfigPath, Section
+
+
+class RunSection(Section):
+    """A harness run of the pipeline: an eval config (relative to the config that names it) and overrides."""
+
+    config: ConfigPath
+    overrides: list[str] = []
+
+
+# name -> (label as in the paper, config keys changed from Full)
+VARIANTS: dict[str, tuple[str, dict]] = {
+    "full": ("LLawCo (Full)", {}),
+    "no_sft": ("w/o SFT", {"sft": None}),
+    "no_sft_rag": ("w/o SFT + RAG", {"sft": None, "rag": True}),
+    "no_laws": ("w/o Laws", {"with_laws": False}),
+    "manual_laws": ("w/ Manual Laws", {"laws_mode": "manual"}),
+    "plus_manual_laws": ("+ Manual Laws", {"laws_mode": "induced+manual"}),
+    "no_filter": ("w/o Filter", {"filter": False}),
+    "manual_laws_inf": ("Manual Laws Inf.", {"inference_laws": "manual"}),
+    "mixed_laws": ("Mixed Laws", {"law_source": "mixed"}),
+}
+
+
+class AblateConfig(Section):
+    """The `ablate` section: which variants, K values and law-induction seeds run beside Full."""
+
+    variants: list[Literal[tuple(VARIANTS)]] = list(VARIANTS)  # type: ignore[valid-type]
+    k: list[pydantic.PositiveInt] = [3, 5, 10]
+    seeds: list[int] = []
+    output: str | None = None  # default: <run_dir>/ablations
+    study_queries: int = pydantic.Field(20, ge=0)
