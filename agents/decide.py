@@ -14,8 +14,8 @@ import numpy as np
 
 from agents.llm.base import Request
 from agents.planners import Decision, LLMPlanner, clean_message, split_thought
-from agents.trace import Choice, DecisionRecord, Message
-from agents.trace import Command as TracedCommand
+from jaxworld.trace import Choice, DecisionRecord, Message
+from jaxworld.trace import Command as TracedCommand
 from jaxworld import types as T
 from jaxworld.text import parse as P
 from jaxworld.text.host import MSG_COUNT, Episode, HostBatch, no_gc_pauses

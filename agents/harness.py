@@ -5,7 +5,7 @@
 Each round: one device-to-host transfer, menus and texts of the deciding agents only, every pending
 request of the batch sent to its backend together, answers parsed (re-asked, then a stated default), one
 jitted step of the whole batch (:mod:`agents.rounds`, :mod:`agents.decide`). Finished episodes are
-written at once (one JSON line each, :mod:`agents.trace`) and their slots refilled with the next ones.
+written at once (one JSON line each, :mod:`jaxworld.trace`) and their slots refilled with the next ones.
 
 Running the same command again finishes only the missing episodes (those without a final record, and
 those that ended in a backend error); the results equal an uninterrupted run's, since every answer
@@ -24,7 +24,7 @@ from agents.decide import Decider
 from agents.llm.base import Sampling
 from agents.planners import make_planner
 from agents.rounds import RoundLoop, compile_world
-from agents.trace import EpisodeTrace, TraceWriter, read_records
+from jaxworld.trace import EpisodeTrace, TraceWriter, read_records
 from jaxworld import episodes, policies
 from jaxworld import types as T
 

@@ -11,7 +11,7 @@ from importlib import metadata
 
 import numpy as np
 
-from agents.trace import STATUSES, EpisodeRecord
+from jaxworld.trace import STATUSES, EpisodeRecord
 from jaxworld import report
 from jaxworld.files import write_json_atomic, write_text_atomic
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from agents.decide import Decider, RoundTruth
 from agents.llm.base import BackendError
-from agents.trace import EpisodeTrace
+from jaxworld.trace import EpisodeTrace
 from jaxworld import dynamics, episodes, policies
 from jaxworld import types as T
 from jaxworld.text.host import HostBatch, no_gc_pauses

@@ -30,7 +30,7 @@ def harness_rates(batch: int, rounds: int, lanes: int = 1) -> list[dict]:
     begins by waiting for the previous step, so the rounds' total leaves out only the last step."""
     from agents.harness import Harness
     from agents.llm.scripted import ScriptedBackend
-    from agents.trace import TraceWriter
+    from jaxworld.trace import TraceWriter
     from jaxworld import episodes
 
     with tempfile.TemporaryDirectory() as out:

@@ -14,7 +14,7 @@ import dataclasses
 import re
 
 from agents.llm.base import Request, Sampling
-from agents.trace import EpisodeRecord
+from jaxworld.trace import EpisodeRecord
 from agents.planners import load_template
 from llawco.laws import Law, laws_text, parse_laws
 from llawco.traces import agents_of, episode_text, history_line

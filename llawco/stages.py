@@ -11,7 +11,7 @@ import warnings
 from typing import Callable
 
 from agents.planners import LLMPlanner
-from agents.trace import DecisionRecord
+from jaxworld.trace import DecisionRecord
 from llawco.analysts import history_for
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, LawWarning, cited_law, load_laws, save_laws

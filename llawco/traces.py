@@ -1,12 +1,12 @@
 """Reading harness traces for the law pipeline: records, the success split, and action histories as text.
 
-Everything comes from the traces themselves (schema 2, :mod:`agents.trace`): the option each agent chose
+Everything comes from the traces themselves (schema 2, :mod:`jaxworld.trace`): the option each agent chose
 in the menu's words, the outcome of each skill, the world params of the run. Nothing re-runs the world.
 """
 
 from __future__ import annotations
 
-from agents.trace import DecisionRecord, EpisodeRecord, load_records
+from jaxworld.trace import DecisionRecord, EpisodeRecord, load_records
 from jaxworld import types as T
 
 __all__ = ["action_history", "agents_of", "episode_text", "load_records", "rho", "split"]

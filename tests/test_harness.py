@@ -15,7 +15,7 @@ from agents.llm.base import BackendError
 from agents.llm.hf import HFBackend
 from agents.llm.scripted import ScriptedBackend
 from agents.serve import make_server
-from agents.trace import SCHEMA, load_records
+from jaxworld.trace import SCHEMA, load_records
 from jaxworld.config import apply_overrides
 
 WORLD = {"max_frames": 600}  # short episodes: every harness test shares this world (one compile)

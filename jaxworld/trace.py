@@ -1,4 +1,7 @@
-"""Trace records of the harness (schema 2): what each agent was shown, what it answered, what it did.
+"""Trace records (schema 2): what each agent of an episode was shown, what it answered, what it did.
+
+The world's own format for played episodes, whoever played them (the harness of :mod:`agents` writes
+them; the law pipeline and the viewers read them), so every layer reads the same records.
 
 One JSON line per finished episode, in `traces-NNNNN.jsonl` files of a run folder. :class:`TraceWriter`
 is the only writer and :func:`read_records` the only reader; everything downstream (resuming, the law
