@@ -5,6 +5,7 @@
     jaxworld ids tdw24-test
     jaxworld show tw0-f04-p0000007-l1-enough-food
     jaxworld render tw0-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif
+    jaxworld view runs/eval/react_tiny -o view/index.html
     jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
 
 World parameters are given as positional KEY=VALUE items (the same override syntax as every config of
@@ -107,12 +108,38 @@ def _cmd_show(args) -> int:
 def _cmd_render(args) -> int:
     from jaxworld import viewer
 
-    params = parse_overrides(args.overrides)
-    agents = tuple(a.strip() for a in args.agents.split(",") if a.strip())
-    frames = viewer.record(args.episode_id, agents, params, every=args.every)
+    if args.trace:  # an episode of a trace folder (LLM or JAX seats): the world at each of its decisions
+        if args.overrides:
+            raise ValueError("render --trace replays the run's own world params; drop the KEY=VALUE items "
+                             f"{args.overrides}")
+        frames, params = viewer.record_trace(args.trace, args.episode_id)
+    else:
+        params = parse_overrides(args.overrides)
+        agents = tuple(a.strip() for a in args.agents.split(",") if a.strip())
+        frames = viewer.record(args.episode_id, agents, params, every=args.every)
     written = viewer.save(frames, params, gif=args.output, png_dir=args.png, fps=args.fps)
     print(f"{len(frames)} frames of {args.episode_id} -> {written[0] if written else 'nothing'}"
           + (f" (+{len(written) - 1} more)" if len(written) > 1 else ""))
+    return 0
+
+
+def _cmd_view(args) -> int:
+    import os
+
+    from jaxworld import html_view
+    from jaxworld.files import check_writable
+
+    if args.episode_id:
+        out = args.output or os.path.join(args.run_dir, "view", html_view.page_name(args.episode_id))
+        check_writable(out)
+        html_view.write_episode(args.run_dir, args.episode_id, out)
+        print(f"wrote {out}")
+        return 0
+    out = args.output or os.path.join(args.run_dir, "view", "index.html")
+    check_writable(out)
+    path, pages, failed = html_view.write_run(args.run_dir, out, log=print if args.verbose else (lambda s: None))
+    print(f"wrote {path} and {pages} episode pages beside it" + (f" ({failed} episodes could not be replayed: "
+                                                               "see the index)" if failed else ""))
     return 0
 
 
@@ -155,12 +182,28 @@ def build_parser() -> argparse.ArgumentParser:
     render = sub.add_parser("render", help="draw an episode as a GIF and/or PNG frames")
     render.add_argument("episode_id", help="an episode id (see `jaxworld ids`)")
     render.add_argument("--agents", default="heuristic", help="comma-separated JAX agents")
+    render.add_argument("--trace", default=None, metavar="RUN_DIR",
+                        help="draw the episode as traced in this run folder (any seats, LLM too): one picture "
+                             "per decision, replayed from the trace")
     render.add_argument("-o", "--output", default=None, help="GIF path")
     render.add_argument("--png", default=None, help="folder for PNG frames")
     render.add_argument("--every", type=positive_int, default=10, help="frames between pictures")
     render.add_argument("--fps", type=positive_int, default=10, help="GIF frames per second")
     render.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters")
     render.set_defaults(func=_cmd_render)
+
+    view = sub.add_parser("view", help="write HTML pages that replay the episodes of a trace folder",
+                          description="Write self-contained HTML pages (no network, no server) that replay "
+                                      "traced episodes: the map at each decision, a timeline, prompts, answers, "
+                                      "messages and memory. Without EPISODE_ID: an index of the run and one page "
+                                      "per episode beside it.")
+    view.add_argument("run_dir", metavar="RUN_DIR", help="a folder with traces-*.jsonl (the output of agents eval)")
+    view.add_argument("episode_id", nargs="?", default=None, metavar="EPISODE_ID",
+                      help="one episode of the run (default: all of them, with an index page)")
+    view.add_argument("-o", "--output", default=None,
+                      help="the page to write (default: RUN_DIR/view/EPISODE_ID.html, or RUN_DIR/view/index.html)")
+    view.add_argument("-v", "--verbose", action="store_true", help="print each episode as its page is written")
+    view.set_defaults(func=_cmd_view)
 
     play = sub.add_parser("play", help="play one agent from the terminal")
     play.add_argument("episode_id", help="an episode id (see `jaxworld ids`)")

@@ -96,10 +96,11 @@ def draw_state(s, params: T.Params) -> Image.Image:
                 else:
                     seg = (bx0, by0, bx1, by0)
                 d.line(seg, fill=WALL, width=3)
+    room_labels = []
     for r in valid:
         x0, y0 = int(s.room_rect[r, 0]), int(s.room_rect[r, 1])
         bx, by, _, _ = _cell_box(x0, y0)
-        d.text((bx + 3, by + 2), f"{T.ROOM_TYPES[int(s.room_type[r])]} ({1000 * (r + 1)})", fill=WALL, font=label_font)
+        room_labels.append((bx + 3, by + 2, f"{T.ROOM_TYPES[int(s.room_type[r])]} ({1000 * (r + 1)})"))
 
     bx = _cell_box(*(int(v) for v in s.bed_pos), pad=1)
     d.rectangle((bx[0] - CELL // 2, bx[1], bx[2] + CELL // 2, bx[3]), fill=(141, 110, 99), outline=WALL)
@@ -107,6 +108,7 @@ def draw_state(s, params: T.Params) -> Image.Image:
 
     # Objects lying on the floor; several on a cell are fanned out.
     per_cell: dict[tuple[int, int], int] = {}
+    labels: list[tuple[int, int, str]] = []
     for o in np.flatnonzero(s.obj_valid & ~s.obj_delivered & (s.obj_holder < 0) & (s.obj_in < 0)):
         x, y = (int(v) for v in s.obj_pos[o])
         k = per_cell.get((x, y), 0)
@@ -118,6 +120,13 @@ def draw_state(s, params: T.Params) -> Image.Image:
             d.rectangle(box, fill=CONTAINER_COLOUR, outline=WALL)
         else:
             d.ellipse(box, fill=TARGET_COLOUR[task], outline=WALL)
+        labels.append((b[0] - 4, b[3] + 1 + 9 * k, f"{T.OBJECT_NAMES[int(s.obj_name[o])]} {int(s.obj_id[o])}"))
+    for x, y, text in labels:  # after all glyphs, so that no glyph covers a name
+        d.text((x, y), text, fill=WALL, font=_font(8))
+    for x, y, text in room_labels:  # room names over everything on the floor
+        tw = d.textlength(text, font=label_font)
+        d.rectangle((x - 1, y, x + tw + 1, y + 12), fill=(255, 255, 255))
+        d.text((x, y), text, fill=WALL, font=label_font)
 
     recent = _recent_messages(s)
     for a in range(s.agent_pos.shape[0]):
@@ -193,6 +202,19 @@ def record(episode_id: str, agents: tuple[str, ...] = ("heuristic",), params: T.
         if s.done:
             break
     return out
+
+
+def record_trace(run_dir: str, episode_id: str) -> tuple[list, T.Params]:
+    """States of one traced episode (any seats, LLM ones too), one at each decision and the last one, and
+    the world params of its run: replayed from the trace (jaxworld.html_view.replay)."""
+    from jaxworld import html_view
+    from jaxworld.trace import load_records
+
+    recs = {r.episode_id: r for r in load_records(run_dir)}
+    if episode_id not in recs:
+        raise ValueError(f"episode {episode_id!r} is not in the traces of {run_dir!r} ({len(recs)} episodes)")
+    rp = html_view.replay(recs[episode_id])
+    return rp.states, rp.params
 
 
 def save(frames: list, params: T.Params, gif: str | None = None, png_dir: str | None = None,
