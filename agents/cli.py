@@ -14,6 +14,8 @@ import sys
 from jaxworld.cli import add_common_flags, non_negative_int, positive_int, run_parsed
 from jaxworld.files import check_writable
 
+EXIT_PARTIAL = 3  # `agents eval`: some episodes are unscored (backend errors), unless --allow-partial
+
 
 def _cmd_eval(args) -> int:
     from agents.config import load_config
@@ -24,6 +26,10 @@ def _cmd_eval(args) -> int:
     results = Harness(cfg).run(progress=not args.quiet)
     print(results["table"])
     print(f"statuses: {results['statuses']}  ->  {cfg['output']}/results.json")
+    if results["scored"] < results["asked"] and not args.allow_partial:
+        print(f"agents eval: {results['asked'] - results['scored']} of {results['asked']} episodes are unscored "
+              f"(exit {EXIT_PARTIAL}; run again to finish them, or pass --allow-partial)", file=sys.stderr)
+        return EXIT_PARTIAL
     return 0
 
 
@@ -51,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--config", required=True, help="an eval config (configs/eval/*.yaml)")
     ev.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted config overrides, e.g. episodes=4")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.add_argument("--allow-partial", action="store_true",
+                    help=f"exit 0 even when episodes are unscored (else exit {EXIT_PARTIAL})")
     ev.set_defaults(func=_cmd_eval)
     sv = sub.add_parser("serve", help="serve a local hf model over an OpenAI-compatible API")
     sv.add_argument("--model", required=True, help="a local model folder")

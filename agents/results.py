@@ -49,27 +49,51 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+UNSCORED = ("backend_error",)  # statuses that end an episode for a reason outside the agents' play
+
+
 def write_results(cfg: dict, digest: str, team: list[str], world_version: int, ids: list[str],
                   records: dict[str, EpisodeRecord]) -> dict:
     """results.json and results.md of the episodes `ids` found in `records`; returns the results with the
-    Markdown table under "table"."""
+    Markdown table under "table".
+
+    Only scored episodes enter the summary: an episode that ended for a reason outside the agents' play
+    (a backend error) or has no record yet is listed under "unscored" and counted in "asked" only, so a run
+    whose server was down reports "scored 0 of N", never a score of 0."""
     rows = [records[e] for e in ids if e in records]
-    present = [r.episode_id for r in rows]
+    scored = [r for r in rows if r.status not in UNSCORED]
+    unscored = [e for e in ids if e not in records or records[e].status in UNSCORED]
+    present = [r.episode_id for r in scored]
     keys = [k for k, _, _ in HARNESS_COLUMNS]
-    metrics = {k: np.array([r.metrics.get(k, 0) for r in rows], float) for k in keys}
+    metrics = {k: np.array([r.metrics.get(k, 0) for r in scored], float) for k in keys}
     summary = report.summarize(present, metrics, HARNESS_COLUMNS) if present else {}
     label = "+".join(team)
     results = {
         "config": cfg, "config_hash": digest, "git_revision": git_revision(),
         "packages": package_versions(), "world_version": world_version,
+        "asked": len(ids), "scored": len(scored), "unscored": unscored,
         "statuses": {s: sum(r.status == s for r in rows) for s in STATUSES},
         "summary": summary,
-        "episodes": [{"episode_id": r.episode_id, "status": r.status, **r.metrics} for r in rows],
+        "episodes": [{"episode_id": r.episode_id, "status": r.status, "scored": r.status not in UNSCORED,
+                      **r.metrics} for r in rows],
     }
     out = cfg["output"]
     write_json_atomic(os.path.join(out, "results.json"), results)
-    table = report.markdown_table({label: summary}, HARNESS_COLUMNS) if summary else "(no episodes)"
+    table = report.markdown_table({label: summary}, HARNESS_COLUMNS) if summary else "(no scored episodes)"
+    table += "\n\n" + scored_line(results)
     write_text_atomic(os.path.join(out, "results.md"),
                       f"# {cfg['name']}\n\n{table}\n\nStatuses: {results['statuses']}\n")
     results["table"] = table
     return results
+
+
+def scored_line(results: dict) -> str:
+    """"scored 22 of 24 episodes (2 unscored: 1 backend_error, 1 not run)"."""
+    n, asked = results["scored"], results["asked"]
+    line = f"scored {n} of {asked} episodes"
+    if n < asked:
+        errors = results["statuses"].get("backend_error", 0)
+        missing = asked - n - errors
+        why = [f"{errors} backend_error"] * bool(errors) + [f"{missing} not run"] * bool(missing)
+        line += f" ({asked - n} unscored: {', '.join(why)}; run the same command again to finish them)"
+    return line

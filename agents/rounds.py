@@ -111,9 +111,10 @@ class RoundLoop:
             live = np.arange(size) < len(slots)
             slots += [slots[-1]] * (size - len(slots))  # padding rows stay idle
             lanes.append(Lane(self.world.reset(episodes.specs(slots)), slots, [self._trace(e) for e in slots], live))
-        while any(lane.live.any() for lane in lanes):
+        # A lane whose rows all ended in a backend error is idle but refills while episodes are queued.
+        while queue or any(lane.live.any() for lane in lanes):
             for lane in lanes:
-                if lane.live.any():
+                if lane.live.any() or queue:
                     # The lane round runs with the cyclic collector paused (it builds ~10^5 small objects);
                     # its temporaries are gone before the collector runs again.
                     with no_gc_pauses():

@@ -25,6 +25,7 @@ import numpy as np
 
 from agents.config import build_backends
 from agents.llm.base import Sampling
+from jaxworld.files import check_writable, write_text_atomic
 from jaxworld.report import mean_ci
 from llawco import pipeline
 from llawco import studies as S
@@ -45,6 +46,17 @@ def ablate_config(cfg: dict) -> dict:
            for v in spec["variants"]) and not cfg.get("manual_laws"):
         raise ValueError("the manual-law variants need manual_laws: a law file written by hand")
     spec["output"] = spec["output"] or os.path.join(cfg["run_dir"], "ablations")
+    return spec
+
+
+def check_outputs(cfg: dict) -> dict:
+    """The ablate section (as ablate_config), after checking that its output files and every variant's run
+    folder can be written: a bad path fails now, not after hours of variants. Returns the section."""
+    spec = ablate_config(cfg)
+    for name in ("ablations.json", "ablations.md", "ablations.png", "k_sweep.png"):
+        check_writable(os.path.join(spec["output"], name))
+    for _, vcfg in variant_configs(cfg).values():
+        pipeline.check_outputs(vcfg)
     return spec
 
 
@@ -87,9 +99,12 @@ def variant_configs(cfg: dict) -> dict[str, tuple[str, dict]]:
     return out
 
 
-def _episodes(eval_dir: str) -> dict[str, dict]:
+def _episodes(eval_dir: str) -> tuple[dict[str, dict], int]:
+    """The scored episodes of an evaluation (backend errors left out) and how many it asked for."""
     with open(os.path.join(eval_dir, "results.json")) as f:
-        return {e["episode_id"]: e for e in json.load(f)["episodes"]}
+        results = json.load(f)
+    eps = {e["episode_id"]: e for e in results["episodes"] if e.get("status") != "backend_error"}
+    return eps, results.get("asked", len(results["episodes"]))
 
 
 def summarize(rows: dict[str, dict[str, dict]], reference: str = "full") -> dict[str, dict]:
@@ -113,12 +128,16 @@ def summarize(rows: dict[str, dict[str, dict]], reference: str = "full") -> dict
     return out
 
 
-def markdown(summary: dict[str, dict], labels: dict[str, str]) -> str:
+def markdown(summary: dict[str, dict], labels: dict[str, str], asked: dict[str, int] | None = None) -> str:
+    """The ablation table; `asked`: episodes each variant asked for (n reads "22 of 24" when some are
+    unscored)."""
     head = "| Variant | n | " + " | ".join(f"{t}" for _, t in METRICS) + " | " + \
            " | ".join(f"Δ{t} vs Full" for _, t in METRICS) + " |"
     lines = [head, "|" + "---|" * (2 + 2 * len(METRICS))]
     for key, stats in summary.items():
-        cells = [labels.get(key, key), str(stats[METRICS[0][0]]["n"])]
+        n = stats[METRICS[0][0]]["n"]
+        of = (asked or {}).get(key, n)
+        cells = [labels.get(key, key), str(n) if of == n else f"{n} of {of}"]
         cells += [f"{stats[m]['mean']:.3f} ± {stats[m]['ci95']:.3f}" for m, _ in METRICS]
         cells += ["—" if stats[m]["diff"] is None else f"{stats[m]['diff']:+.3f} ± {stats[m]['diff_ci95']:.3f}"
                   for m, _ in METRICS]
@@ -218,31 +237,29 @@ def _intervention(cfg: dict, queries: int, backends=None) -> dict:
 
 def run(cfg: dict, backends=None, progress: bool = True) -> dict:
     """Run every variant (cached stages; the harness resumes), then write the table, plots and studies."""
-    spec = ablate_config(cfg)
-    os.makedirs(spec["output"], exist_ok=True)
+    spec = check_outputs(cfg)
     configs = variant_configs(cfg)
-    rows, labels, timing = {}, {}, {}
+    rows, labels, timing, asked = {}, {}, {}, {}
     for key, (label, vcfg) in configs.items():
         if progress:
             print(f"== {label} ({key})")
         t0 = time.perf_counter()
         pipeline.run(vcfg, ("analyze", "laws", "select", "reflect", "sft", "eval"), backends=backends)
         timing[key] = round(time.perf_counter() - t0, 1)
-        rows[key] = _episodes(pipeline.paths(vcfg)["eval"])
+        rows[key], asked[key] = _episodes(pipeline.paths(vcfg)["eval"])
         labels[key] = label
     summary = summarize(rows)
     k_keys = sorted((int(key[1:]), key) for key in configs if key.startswith("k") and key[1:].isdigit())
-    table = markdown(summary, labels)
+    table = markdown(summary, labels, asked)
     pngs = plot(summary, labels, k_keys, spec["output"])
     extra = studies(cfg, configs, spec["study_queries"], backends)
     results = {"name": cfg["name"], "variants": {k: {"label": labels[k], "run_dir": configs[k][1]["run_dir"],
                                                      "eval": pipeline.paths(configs[k][1])["eval"],
-                                                     "seconds": timing[k], **summary[k]} for k in configs},
+                                                     "seconds": timing[k], "asked": asked[k],
+                                                     **summary[k]} for k in configs},
                "plots": pngs, "studies": extra}
-    with open(os.path.join(spec["output"], "ablations.json"), "w") as f:
-        json.dump(results, f, indent=1, default=str)
-    with open(os.path.join(spec["output"], "ablations.md"), "w") as f:
-        f.write(report_markdown(cfg["name"], table, extra))
+    write_text_atomic(os.path.join(spec["output"], "ablations.json"), json.dumps(results, indent=1, default=str))
+    write_text_atomic(os.path.join(spec["output"], "ablations.md"), report_markdown(cfg["name"], table, extra))
     results["table"] = table
     return results
 

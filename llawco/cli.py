@@ -36,9 +36,9 @@ def _run(args) -> int:
 
     cfg = load_pipeline_config(args.config, args.overrides)
     if args.command == "ablate":
-        from llawco.ablate import ablate_config, run as ablate
+        from llawco.ablate import ablate_config, check_outputs, run as ablate
 
-        ablate_config(cfg)  # a bad ablate section fails before hours of work
+        check_outputs(cfg)  # a bad ablate section or output path fails before hours of work
         _timed("full chain", lambda: run(cfg))  # cached: skipped when done
         results = _timed("ablations", lambda: ablate(cfg))
         print(results["table"])

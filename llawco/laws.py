@@ -17,6 +17,8 @@ import warnings
 
 import yaml
 
+from jaxworld.files import write_text_atomic
+
 MAX_NAME = 60
 MAX_DESCRIPTION = 400
 
@@ -39,9 +41,9 @@ def _check(law: Law, where: str) -> Law:
 
 
 def save_laws(path: str, laws: list[Law]) -> None:
+    """Write a law file atomically (a reader, or an interrupted run, sees the old file or the new one)."""
     data = {"laws": [{"name": l.name, "description": l.description, "provenance": list(l.provenance)} for l in laws]}
-    with open(path, "w", encoding="utf-8") as f:
-        yaml.safe_dump(data, f, sort_keys=False, allow_unicode=True, width=110)
+    write_text_atomic(path, yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=110))
 
 
 def load_laws(path: str) -> list[Law]:

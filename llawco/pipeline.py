@@ -16,6 +16,7 @@ import pydantic
 from agents.config import build_backends, load_config
 from agents.harness import Harness
 from jaxworld.config import ConfigPath, Section, load, validate
+from jaxworld.files import check_writable
 from llawco import backbone, stages
 from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
@@ -111,6 +112,19 @@ def paths(cfg: dict) -> dict[str, str]:
     return out
 
 
+def check_outputs(cfg: dict) -> None:
+    """Fail now, naming the path, when a folder this config writes to cannot be written (the run folder,
+    the evaluation's results, the backbone, the SFT cache), not after hours of earlier stages."""
+    p = paths(cfg)
+    check_writable(p["laws"])  # the run folder: reasons, laws, retained, SFT data, collected traces
+    if cfg.get("eval"):
+        check_writable(os.path.join(p["eval"], "results.json"))
+    if cfg.get("backbone"):
+        check_writable(os.path.join(p["backbone"], "model.meta.json"))
+    if cfg.get("sft") and cfg.get("sft_cache"):
+        check_writable(os.path.join(cfg["sft_cache"], "adapter.meta.json"))
+
+
 def backbone_model(cfg: dict) -> str | None:
     """The folder of the backbone model this config builds (None without a backbone)."""
     return os.path.join(paths(cfg)["backbone"], "model") if cfg.get("backbone") else None
@@ -159,7 +173,7 @@ def collect(cfg: dict, backends=None) -> str:
 
 def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, backends=None) -> dict:
     """Run the chain (or the named stages); returns what each stage produced or that it was skipped."""
-    os.makedirs(cfg["run_dir"], exist_ok=True)
+    check_outputs(cfg)
     p = paths(cfg)
     analyst = analyst or _analyst(cfg)
     wanted = stages_to_run or ("collect", "backbone", "analyze", "laws", "select", "reflect", "sft", "eval")

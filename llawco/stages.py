@@ -11,6 +11,7 @@ import warnings
 from typing import Callable
 
 from agents.planners import LLMPlanner
+from jaxworld.files import write_text_atomic
 from jaxworld.trace import DecisionRecord
 from llawco.analysts import history_for
 from llawco.inference import LLawCoPlanner
@@ -53,8 +54,7 @@ def cached_stage(out: str, inputs: list[str], settings: dict, build: Callable[[]
             if json.load(f).get("key") == key:
                 return False
     build()
-    with open(meta, "w") as f:
-        json.dump({"key": key, "settings": settings}, f, default=str)
+    write_text_atomic(meta, json.dumps({"key": key, "settings": settings}, default=str))
     return True
 
 
