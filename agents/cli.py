@@ -1,6 +1,7 @@
 """`agents` command line: evaluate planners, serve a local model, build a tiny model.
 
     agents eval --config configs/eval/react_tiny.yaml episodes=4 sampling.temperature=0
+    agents eval --config configs/eval/react_vllm.yaml --shard 0/4      # then: agents merge DIR... -o OUT
     agents serve --model runs/tiny-model --port 8000
     agents tiny-model --out runs/tiny-model
 """
@@ -22,8 +23,12 @@ def _cmd_eval(args) -> int:
     from agents.harness import Harness
 
     cfg = load_config(args.config, args.overrides)
+    if args.shard is not None:  # each shard in its own folder: `agents merge` joins them
+        from agents.harness import shard_folder
+
+        cfg["output"] = shard_folder(cfg["output"], args.shard)
     check_writable(os.path.join(cfg["output"], "results.json"))
-    results = Harness(cfg).run(progress=not args.quiet)
+    results = Harness(cfg, shard=args.shard).run(progress=not args.quiet)
     print(results["table"])
     print(f"statuses: {results['statuses']}  ->  {cfg['output']}/results.json")
     if results["scored"] < results["asked"] and not args.allow_partial:
@@ -31,6 +36,25 @@ def _cmd_eval(args) -> int:
               f"(exit {EXIT_PARTIAL}; run again to finish them, or pass --allow-partial)", file=sys.stderr)
         return EXIT_PARTIAL
     return 0
+
+
+def _cmd_merge(args) -> int:
+    from agents.harness import merge
+
+    check_writable(os.path.join(args.output, "results.json"))
+    results = merge(args.folders, args.output)
+    print(results["table"])
+    print(f"merged {len(args.folders)} folders: statuses {results['statuses']}  ->  {args.output}/results.json")
+    return 0
+
+
+def _shard(text: str):
+    from agents.harness import parse_shard
+
+    try:
+        return parse_shard(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _cmd_serve(args) -> int:
@@ -59,7 +83,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.add_argument("--allow-partial", action="store_true",
                     help=f"exit 0 even when episodes are unscored (else exit {EXIT_PARTIAL})")
+    ev.add_argument("--shard", type=_shard, default=None, metavar="I/N",
+                    help="play only shard I of N (0 <= I < N: every N-th episode from the I-th on), written "
+                         "to OUTPUT/shard-I-of-N; join the shards with `agents merge`")
     ev.set_defaults(func=_cmd_eval)
+    mg = sub.add_parser("merge", help="join the folders of a run's shards into the results of one run",
+                        description="Join run folders of one config (the shards of `agents eval --shard`) into "
+                                    "one run: the episodes' traces in one folder, results.json and results.md "
+                                    "over the config's whole episode list, as an unsharded run writes them.")
+    mg.add_argument("folders", nargs="+", metavar="DIR", help="run folders (e.g. runs/eval/x/shard-*-of-4)")
+    mg.add_argument("-o", "--output", required=True, help="the merged run's folder (e.g. runs/eval/x)")
+    mg.set_defaults(func=_cmd_merge)
     sv = sub.add_parser("serve", help="serve a local hf model over an OpenAI-compatible API")
     sv.add_argument("--model", required=True, help="a local model folder")
     sv.add_argument("--adapter", default=None, help="a LoRA adapter folder to apply")
