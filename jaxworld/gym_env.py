@@ -2,9 +2,17 @@
 
 An env step is a decision round: the deciding agents' actions start, then the world advances until some
 agent must decide again (the TDW-MAT stepping rule). Observation: for each agent its text (the rendering
-with its menu), the number of menu entries, whether it must decide now, and structured arrays from its
-memory. Action: one menu index per agent (ignored for agents that are not deciding), or, through
-`step_text`, one answer string per agent that goes through `jaxworld.text.parse`.
+with its menu; UTF-8 text such as a partner's "café" arrives as written), the number of menu entries, an
+`action_mask` over menu indices, whether it must decide now, and structured arrays from its memory.
+Action: one menu index per agent (ignored for agents that are not deciding), or, through `step_text`, one
+answer string per agent that goes through `jaxworld.text.parse`.
+
+    import gymnasium
+    env = gymnasium.make("jaxworld:jaxworld/Transport-v0", split="tdw24-test")   # no import needed first
+    venv = gymnasium.make_vec("jaxworld:jaxworld/Transport-v0", num_envs=64)      # TransportVectorEnv
+
+(`jaxworld:` makes gymnasium import the package, which registers the ids; after `import jaxworld` the
+plain id works too. Gymnasium 1.x has no plugin entry points, so the prefix is the way.)
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from jaxworld.text import render as R
 
 MAX_MENU = 32
 MAX_TEXT = 16384
-CHARSET = frozenset(string.printable) - set("\x0b\x0c\r")
+SAMPLE_CHARSET = "".join(sorted(frozenset(string.printable) - set("\x0b\x0c\r")))  # what sample() draws
 
 
 @functools.lru_cache(maxsize=8)
@@ -38,18 +46,49 @@ def compiled(params: T.Params):
         "sud": jax.jit(lambda s, a: dynamics.step_until_decision(s, a, params)),
         "reset_batch": jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
         "sud_batch": jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params))),
+        "metrics_batch": jax.jit(jax.vmap(dynamics.metrics)),
     }
 
 
-def _ascii(text: str) -> str:
-    return "".join(ch if ch in CHARSET else "?" for ch in text)[:MAX_TEXT]
+def _allowed(ch: str) -> bool:
+    return ch.isprintable() or ch in "\n\t"
+
+
+class UnicodeText(spaces.Text):
+    """A Text space of any printable Unicode (plus newlines and tabs): observations carry what the agents
+    wrote, "café" included. It samples from ASCII (`SAMPLE_CHARSET`), which it contains."""
+
+    def contains(self, x) -> bool:
+        return isinstance(x, str) and self.min_length <= len(x) <= self.max_length and all(map(_allowed, x))
+
+    def __repr__(self) -> str:
+        return f"UnicodeText({self.min_length}, {self.max_length})"
+
+
+def _clean(text: str) -> str:
+    """The text as an observation: control characters other than newline and tab become '?'."""
+    if text.isprintable():
+        return text[:MAX_TEXT]
+    return "".join(ch if _allowed(ch) else "?" for ch in text)[:MAX_TEXT]
+
+
+def action_mask(menu_size: int, deciding: bool) -> np.ndarray:
+    """int8[MAX_MENU]: 1 for the menu indices an agent may take. An agent that is not deciding has only
+    index 0 marked (its action is ignored whatever it is), so that masked samplers always have a choice."""
+    mask = np.zeros(MAX_MENU, np.int8)
+    if deciding and menu_size:
+        mask[:menu_size] = 1
+    else:
+        mask[0] = 1
+    return mask
 
 
 def agent_space(params: T.Params) -> spaces.Dict:
     O, R_ = T.NUM_OBJECTS, T.MAX_ROOMS
     return spaces.Dict({
-        "text": spaces.Text(max_length=MAX_TEXT, min_length=0, charset="".join(sorted(CHARSET))),
+        "text": UnicodeText(max_length=MAX_TEXT, min_length=0, charset=SAMPLE_CHARSET),
         "menu_size": spaces.Discrete(MAX_MENU + 1),
+        "action_mask": spaces.MultiBinary(MAX_MENU),
         "decide": spaces.Discrete(2),
         "known": spaces.MultiBinary(O),
         "object_state": spaces.Box(0, len(T.MemState) - 1, (O,), np.int32),
@@ -110,8 +149,9 @@ class TransportEnv(gymnasium.Env):
         obs = {}
         for a, name in enumerate(self.agents):
             obs[name] = {
-                "text": _ascii(R.render(ep, a, self.params, self.menus[a], self.style)),
+                "text": _clean(R.render(ep, a, self.params, self.menus[a], self.style)),
                 "menu_size": len(self.menus[a]),
+                "action_mask": action_mask(len(self.menus[a]), bool(deciding[a])),
                 "decide": int(deciding[a]),
                 "known": np.asarray(ep["mem_known"][a], np.int8),
                 "object_state": np.asarray(ep["mem_state"][a], np.int32),
@@ -186,14 +226,24 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
     """A batch of episodes kept in JAX: one jitted, vmapped decision round per step.
 
     Texts are rendered for the deciding agents only (others get ""). Finished episodes restart at the
-    next step with the next episode of the split (gymnasium's next-step autoreset).
+    next step with the next episode of the split (gymnasium's next-step autoreset). `info` holds each
+    episode's id and metrics (`dynamics.metrics`: transport_rate, success, delivered, frames, decisions,
+    messages, invalid_actions), arrays over the batch, after every step. The vector entry point of
+    `jaxworld/Transport-v0`: `gymnasium.make_vec("jaxworld:jaxworld/Transport-v0", num_envs=8)`.
     """
 
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int, split: str = "train", params: T.Params | None = None,
-                 style: str = "full", allow_message: bool = False):
+                 style: str = "full", allow_message: bool = False, render_mode: str | None = None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         episodes.check_split(split)
+        if style not in R.STYLES:
+            raise ValueError(f"unknown text style {style!r}; allowed: {', '.join(R.STYLES)}")
+        if render_mode is not None:
+            raise ValueError(f"TransportVectorEnv draws nothing; render_mode must be None, got {render_mode!r}")
+        self.render_mode = None
         self.num_envs, self.split, self.style, self.allow_message = num_envs, split, style, allow_message
         self.params = params or T.Params()
         self.agents = list(T.AGENT_NAMES[: self.params.num_agents])
@@ -226,15 +276,17 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
                     ep = ep or host.episode(e)
                     menu = M.build_menu(ep, a, self.allow_message)[:MAX_MENU]
                     self.menus[e, a] = menu
-                    texts[name].append(_ascii(R.render(ep, a, self.params, menu, self.style)))
+                    texts[name].append(_clean(R.render(ep, a, self.params, menu, self.style)))
                 else:
                     texts[name].append("")
         a_ = host.arrays
         obs = {}
         for a, name in enumerate(self.agents):
+            sizes = [len(self.menus.get((e, a), [])) for e in range(self.num_envs)]
             obs[name] = {
                 "text": tuple(texts[name]),
-                "menu_size": np.array([len(self.menus.get((e, a), [])) for e in range(self.num_envs)]),
+                "menu_size": np.array(sizes),
+                "action_mask": np.stack([action_mask(n, bool(deciding[e, a])) for e, n in enumerate(sizes)]),
                 "decide": deciding[:, a].astype(np.int64),
                 "known": a_["mem_known"][:, a].astype(np.int8),
                 "object_state": a_["mem_state"][:, a],
@@ -251,7 +303,14 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
         self.ids = self._take_ids(self.num_envs)
         self.state = self._fns["reset_batch"](episodes.specs(self.ids))
         self._done = np.zeros(self.num_envs, bool)
-        return self._observe(), {"episode_id": list(self.ids)}
+        return self._observe(), self._info()
+
+    def _info(self) -> dict:
+        """Each episode's id and metrics, as arrays over the batch (rates exact from the integer counts)."""
+        m = {k: np.asarray(v) for k, v in jax.device_get(self._fns["metrics_batch"](self.state)).items()}
+        m["transport_rate"] = m["delivered"].astype(np.float64) / T.NUM_TARGETS
+        m["success"] = m["delivered"] >= T.NUM_TARGETS
+        return {"episode_id": list(self.ids), **m}
 
     def step(self, actions):
         actions = np.asarray(actions).reshape(self.num_envs, self.params.num_agents)
@@ -277,5 +336,5 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
         truncated = done & ~terminated & ~was_done
         reward = np.where(was_done, 0.0, delivered - before).astype(np.float32)
         self._done = done
-        return self._observe(), reward, terminated, truncated, {"episode_id": list(self.ids)}
+        return self._observe(), reward, terminated, truncated, self._info()
 

@@ -3,13 +3,13 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import jaxworld  # noqa: F401  (registers the env)
+import jaxworld  # registers the env
 from jaxworld import gym_env
 
 
 @pytest.fixture(scope="module")
 def env():
-    return gymnasium.make("jaxworld/Transport-v0", split="tdw24-test").unwrapped
+    return gymnasium.make(jaxworld.ENV_ID, split="tdw24-test").unwrapped
 
 
 def test_check_env_passes(env):
@@ -57,3 +57,71 @@ def test_vector_env_keeps_batches_in_jax():
         for name in venv.agents:
             for e in range(4):
                 assert bool(obs[name]["text"][e]) == bool(obs[name]["decide"][e])
+
+
+def run_fresh(code: str) -> str:
+    """Run code in a fresh interpreter (nothing imported), return its stdout."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                         env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout
+
+
+def test_make_and_make_vec_without_importing_jaxworld_first():
+    got = run_fresh(
+        "import gymnasium, sys\n"
+        f"env = gymnasium.make('jaxworld:{jaxworld.ENV_ID}', split='tdw24-test')\n"
+        "obs, info = env.reset(seed=0)\n"
+        "venv = gymnasium.make_vec('jaxworld:" + jaxworld.ENV_ID + "', num_envs=2, split='tdw24-test')\n"
+        "vobs, vinfo = venv.reset(seed=0)\n"
+        "print(type(env.unwrapped).__name__, type(venv.unwrapped).__name__, len(vobs['Alice']['text']),"
+        " sorted(vinfo)[:3])\n")
+    assert got.split()[:3] == ["TransportEnv", "TransportVectorEnv", "2"]
+
+
+def test_action_mask_marks_the_menu_of_deciding_agents(env):
+    obs, _ = env.reset(seed=0, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
+    for _ in range(8):
+        for a, name in enumerate(env.agents):
+            o = obs[name]
+            assert o["action_mask"].shape == (gym_env.MAX_MENU,) and o["action_mask"].dtype == np.int8
+            if o["decide"]:
+                assert o["action_mask"].sum() == o["menu_size"] == len(env.menus[a]) > 0
+                assert o["action_mask"][: o["menu_size"]].all()
+            else:
+                assert o["action_mask"].tolist() == [1] + [0] * (gym_env.MAX_MENU - 1)
+        assert env.observation_space.contains(obs)
+        # A masked random choice is always a menu entry: never an invalid action.
+        pick = [int(env.np_random.choice(np.flatnonzero(obs[n]["action_mask"]))) for n in env.agents]
+        obs, r, term, trunc, info = env.step(np.array(pick))
+        assert info["invalid_actions"] == 0
+
+
+def test_message_text_arrives_as_written_utf8():
+    env = gym_env.TransportEnv(split="tdw24-test", allow_message=True)
+    env.reset(seed=0, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
+    obs, *_ = env.step_text({"Alice": "send a message: Le café est dans la cuisine 🍞", "Bob": "A"})
+    while not obs["Bob"]["decide"]:
+        obs, *_ = env.step_text({})
+    assert "Le café est dans la cuisine 🍞" in obs["Bob"]["text"]
+    assert env.observation_space.contains(obs)
+    assert not env.observation_space["Bob"]["text"].contains("bell\x07")
+    assert gym_env._clean("a\x07b\nc") == "a?b\nc"
+
+
+def test_vector_env_info_has_metrics_and_make_vec_works():
+    venv = gymnasium.make_vec(jaxworld.ENV_ID, num_envs=3, split="tdw24-test")
+    assert isinstance(venv.unwrapped, gym_env.TransportVectorEnv)
+    obs, info = venv.reset(seed=0)
+    assert obs["Alice"]["action_mask"].shape == (3, gym_env.MAX_MENU)
+    for key in ("transport_rate", "success", "delivered", "frames", "decisions", "messages", "invalid_actions"):
+        assert info[key].shape == (3,)
+    for _ in range(4):
+        obs, reward, term, trunc, info = venv.step(np.zeros((3, 2), np.int64))
+    assert (info["frames"] > 0).all() and (info["decisions"] > 0).all()
+    assert np.allclose(info["transport_rate"], info["delivered"] / 10)
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+        gym_env.TransportVectorEnv(0)
