@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     ev = sub.add_parser("eval", help="run JAX agents (heuristic, oracle, random) on a split")
-    ev.add_argument("--split", default="test", choices=episodes.SPLITS)
+    ev.add_argument("--split", default="test", choices=episodes.SPLITS, help="which episodes (default: test)")
     ev.add_argument("--episodes", type=positive_int, default=None,
                     help="how many (default: the whole split; 100 for train)")
     ev.add_argument("--start", type=non_negative_int, default=0, help="first episode index")
@@ -169,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_eval)
 
     ids = sub.add_parser("ids", help="print the episode ids of a split")
-    ids.add_argument("split", choices=episodes.SPLITS)
+    ids.add_argument("split", choices=episodes.SPLITS, help="a split: " + ", ".join(episodes.SPLITS))
     ids.add_argument("--count", type=positive_int, default=None, help="how many (default: the whole split)")
     ids.add_argument("--start", type=non_negative_int, default=0, help="first episode index")
     ids.set_defaults(func=_cmd_ids)
@@ -205,7 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("-v", "--verbose", action="store_true", help="print each episode as its page is written")
     view.set_defaults(func=_cmd_view)
 
-    play = sub.add_parser("play", help="play one agent from the terminal")
+    play = sub.add_parser("play", help="play one agent from the terminal",
+                          description="Play one agent from the terminal. At the prompt: a letter (B), an option's "
+                                      "text, 'send a message: ...', 'help', or 'quit' (also Ctrl-D or Ctrl-C), "
+                                      "which stops and prints the episode's metrics so far.")
     play.add_argument("episode_id", help="an episode id (see `jaxworld ids`)")
     play.add_argument("--seat", type=non_negative_int, default=0, help="which agent you play (0 = Alice)")
     play.add_argument("--partner", default="heuristic", choices=("heuristic", "human"), help="who plays the other seat")

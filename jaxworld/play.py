@@ -1,6 +1,9 @@
 """Play one agent from the terminal: read the text and the menu, answer with a letter or a message.
 
     jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
+
+At the prompt: a letter (`B`), an option's text, `send a message: ...`, `help` for these commands, or
+`quit` (also Ctrl-D or Ctrl-C) to stop and see the episode's metrics so far.
 """
 
 from __future__ import annotations
@@ -20,12 +23,31 @@ from jaxworld.text import parse as P
 from jaxworld.text import render as R
 
 PARTNERS = ("heuristic", "human")
+QUIT = ("quit", "exit", "q")
+HELP = ("help", "?", "h")
+HELP_TEXT = """commands:
+  B, (B), Option B         take the option with that letter
+  go to <Kitchen> (2000)   an option's text, or an object's `<name> (id)`
+  send a message: hi Bob   say something to your partner (when the menu offers a message)
+  help                     this text
+  quit                     stop here and show the episode's metrics (Ctrl-D or Ctrl-C too)"""
+
+
+def _metrics(state) -> dict:
+    return {k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()}
+
+
+def metrics_line(m: dict) -> str:
+    return (f"frame {m['frames']}: delivered {m['delivered']}/{T.NUM_TARGETS} (transport rate "
+            f"{m['delivered'] / T.NUM_TARGETS:.2f}), decisions {m['decisions']}, messages {m['messages']}, "
+            f"invalid actions {m['invalid_actions']}")
 
 
 def play(episode_id: str, seat: int = 0, partner: str = "heuristic", style: str = "full",
          params: T.Params = T.Params(), read: Callable[[str], str] = input,
          write: Callable[[str], None] = print) -> dict:
-    """Run one episode with human seat(s); returns the final metrics. Type 'quit' to stop early."""
+    """Run one episode with human seat(s); returns the final metrics. 'help' lists the commands; 'quit',
+    or the end of input (Ctrl-D) or Ctrl-C, stops early and shows the metrics so far."""
     if partner not in PARTNERS:
         raise ValueError(f"unknown partner {partner!r}; allowed: {', '.join(PARTNERS)}")
     if not 0 <= seat < params.num_agents:
@@ -35,6 +57,8 @@ def play(episode_id: str, seat: int = 0, partner: str = "heuristic", style: str 
     policy = jax.jit(lambda s: heuristic_policy(None, s, params))
     spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
     state = fns["reset"](spec)
+    write(f"{episode_id}: you play {', '.join(T.AGENT_NAMES[a] for a in sorted(humans))}. Type 'help' for "
+          "the commands, 'quit' to stop.")
     while not bool(state.done):
         host = H.HostBatch(state, params, batched=False)
         ep, deciding = host.episode(0), host.needs_decision()[0]
@@ -49,17 +73,26 @@ def play(episode_id: str, seat: int = 0, partner: str = "heuristic", style: str 
             menu = M.build_menu(ep, a, allow_message=True)
             write("\n" + R.render(ep, a, params, menu, style))
             while commands[a] is None:
-                answer = read(f"{T.AGENT_NAMES[a]}> ")
-                if answer.strip().lower() in ("quit", "exit", "q"):
-                    write("stopped.")
-                    return {k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()}
+                try:
+                    answer = read(f"{T.AGENT_NAMES[a]}> ")
+                except (EOFError, KeyboardInterrupt):
+                    answer = "quit"
+                    write("")
+                word = answer.strip().lower()
+                if word in QUIT:
+                    metrics = _metrics(state)
+                    write(f"stopped at {metrics_line(metrics)}")
+                    return metrics
+                if word in HELP:
+                    write(HELP_TEXT)
+                    continue
                 result = P.parse(menu, answer)
                 if result.ok:
                     commands[a] = result.command
                 else:
                     write(f"({result.status.value}: type a letter such as A, an option's text, "
-                          f"or 'send a message: ...')")
+                          f"'send a message: ...', 'help' or 'quit')")
         state = fns["sud"](state, commands_to_action(commands, params))
-    metrics = {k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()}
-    write(f"episode over at frame {metrics['frames']}: delivered {metrics['delivered']}/{T.NUM_TARGETS}")
+    metrics = _metrics(state)
+    write(f"episode over at {metrics_line(metrics)}")
     return metrics

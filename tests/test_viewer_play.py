@@ -31,5 +31,36 @@ def test_play_from_the_terminal_with_a_heuristic_partner():
     shown = []
     metrics = play.play(EID, seat=0, partner="heuristic", read=lambda prompt: next(answers), write=shown.append)
     text = "\n".join(shown)
-    assert "Available actions:" in text and "(no_option:" in text and "stopped." in text
+    assert "Available actions:" in text and "(no_option:" in text and "stopped at frame" in text
     assert metrics["messages"] == 1
+    assert f"delivered {metrics['delivered']}/10" in shown[-1] and "decisions" in shown[-1]
+
+
+def test_play_help_and_a_clean_end_on_ctrl_d_and_ctrl_c():
+    def reader(*events):
+        it = iter(events)
+
+        def read(prompt):
+            e = next(it)
+            if isinstance(e, BaseException):
+                raise e
+            return e
+        return read
+
+    shown = []
+    metrics = play.play(EID, read=reader("help", EOFError()), write=shown.append)
+    text = "\n".join(shown)
+    assert "Type 'help'" in shown[0] and "quit" in text and "send a message:" in text
+    assert "stopped at frame 0" in shown[-1] and metrics["frames"] == 0
+    shown.clear()
+    play.play(EID, read=reader("B", KeyboardInterrupt()), write=shown.append)
+    assert shown[-1].startswith("stopped at frame")
+
+
+def test_play_cli_ends_cleanly_at_the_end_of_input(monkeypatch, capsys):
+    import io
+
+    monkeypatch.setattr("sys.stdin", io.StringIO("A\n"))
+    assert cli.main(["play", EID]) == 0
+    out = capsys.readouterr()
+    assert "stopped at frame" in out.out and "Traceback" not in out.err
