@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import time
 from typing import Any, Iterator
 
@@ -29,6 +30,52 @@ from agents.rounds import RoundLoop, compile_world
 from jaxworld.trace import EpisodeTrace, TraceWriter, read_records
 from jaxworld import episodes, policies
 from jaxworld import types as T
+
+
+def rate(x: float) -> str:
+    """A rate as people read it: three significant digits, never rounded down to 0 (0.0123, 4.56, 789.0)."""
+    return f"{x:.1f}" if x >= 100 else f"{x:.3g}"
+
+
+class Progress:
+    """A run's progress: a tqdm bar on a terminal; elsewhere (a log file, a batch job) one plain line every
+    `every` seconds and a last one at the end. Rates are over the whole run so far."""
+
+    def __init__(self, total: int, enabled: bool, stream=None, every: float = 30.0, clock=time.perf_counter):
+        from tqdm import tqdm
+
+        self.stream = stream if stream is not None else sys.stderr
+        self.total, self.every, self.clock = total, every, clock
+        tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.plain = enabled and not tty
+        self.bar = tqdm(total=total, desc="episodes", disable=not tty, unit="ep", mininterval=2.0, file=self.stream)
+        self.t0 = self.last = clock()
+        self.done = self.decisions = self.tokens = 0
+
+    def episode_done(self) -> None:
+        self.done += 1
+        self.bar.update(1)
+
+    def line(self) -> str:
+        elapsed = max(self.clock() - self.t0, 1e-9)
+        eta = f", about {elapsed / self.done * (self.total - self.done):.0f} s left" if 0 < self.done < self.total else ""
+        return (f"episodes {self.done}/{self.total}, {rate(self.decisions / elapsed)} decisions/s, "
+                f"{rate(self.tokens / elapsed)} tokens/s, {elapsed:.0f} s{eta}")
+
+    def update(self, decisions: int, tokens: int) -> None:
+        self.decisions, self.tokens = decisions, tokens
+        if self.plain:
+            if self.clock() - self.last >= self.every:
+                self.last = self.clock()
+                print(self.line(), file=self.stream, flush=True)
+        elif not self.bar.disable:
+            elapsed = max(self.clock() - self.t0, 1e-9)
+            self.bar.set_postfix(decisions_s=rate(decisions / elapsed), tokens_s=rate(tokens / elapsed), refresh=False)
+
+    def close(self) -> None:
+        if self.plain:
+            print(self.line(), file=self.stream, flush=True)
+        self.bar.close()
 
 
 @dataclasses.dataclass
@@ -115,26 +162,21 @@ class Harness:
     def rounds(self, todo: list[str], writer: TraceWriter, progress: bool = False) -> Iterator[int]:
         """The decision loop over the episodes `todo`, as a generator: yields how many agents decided in
         each lane round (a benchmark can run a few rounds of the real loop)."""
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(todo), desc="episodes", disable=not progress, unit="ep", mininterval=2.0)
+        bar = Progress(len(todo), progress)
 
         def finish(trace: EpisodeTrace, metrics: dict, status: str) -> None:
             writer.write(trace.finish(status, metrics, self.config_hash, T.WORLD_VERSION, self._world_params,
                                       self.team))
             if status != "backend_error":
-                bar.update(1)
+                bar.episode_done()
 
         loop = RoundLoop(self.world, self.decider, {i for i, s in enumerate(self.seats) if s.is_jax},
                          set(self.planners), self.seat_of, self.params, self.config["batch_size"],
                          self.config["max_invalid"], finish, self.lanes)
-        t0 = time.perf_counter()
         try:
             for decided in loop.rounds(todo):
                 yield decided
-                elapsed = max(time.perf_counter() - t0, 1e-9)
-                bar.set_postfix(decisions_s=f"{loop.stats.decisions / elapsed:.1f}",
-                                tokens_s=f"{loop.stats.tokens / elapsed:.1f}", refresh=False)
+                bar.update(loop.stats.decisions, loop.stats.tokens)
         finally:
             bar.close()
 

@@ -83,3 +83,39 @@ def test_eval_shard_flag_writes_the_shard_into_its_own_folder(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["eval", "--config", str(path), "--shard", "2/2"])
     assert "--shard" in capsys.readouterr().err
+
+
+# -- a run's progress (agents/harness.py: Progress)
+
+def test_progress_prints_plain_lines_with_true_rates_when_not_on_a_terminal():
+    import io
+
+    from agents.harness import Progress, rate
+
+    now = [0.0]
+    out = io.StringIO()
+    p = Progress(4, True, stream=out, every=30.0, clock=lambda: now[0])
+    assert p.plain and p.bar.disable
+    now[0] = 10.0
+    p.update(1, 5)
+    assert out.getvalue() == ""  # not before `every` seconds
+    now[0] = 40.0
+    p.episode_done()
+    p.update(1, 50)
+    assert out.getvalue() == "episodes 1/4, 0.025 decisions/s, 1.25 tokens/s, 40 s, about 120 s left\n"
+    now[0] = 80.0
+    p.close()
+    assert out.getvalue().splitlines()[-1].startswith("episodes 1/4, 0.0125 decisions/s")
+    assert "\r" not in out.getvalue()
+    assert [rate(x) for x in (0.0004, 0.25, 4.567, 45.67, 456.7)] == ["0.0004", "0.25", "4.57", "45.7", "456.7"]
+    quiet = io.StringIO()
+    q = Progress(2, False, stream=quiet, clock=lambda: now[0])
+    q.update(3, 3)
+    q.close()
+    assert quiet.getvalue() == ""
+
+
+def test_a_run_logs_progress_lines_to_a_file(tmp_path, capsys):
+    Harness(config(tmp_path, "react", episodes=2), {"m": ScriptedBackend(smart)}).run(progress=True)
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1].startswith("episodes 2/2, ") and "\r" not in err
