@@ -100,6 +100,19 @@ def agent_space(params: T.Params) -> spaces.Dict:
     })
 
 
+def _as_seen(state: T.State) -> T.State:
+    """The state as its texts should tell it: a skill whose outcome is set but whose agent is still busy
+    with it (an explore ends with its outcome in its first frame, then takes explore_frames) is running,
+    not yet a success, in the agent's history. (Only agents that are not deciding can be in that state.)"""
+    waiting = (state.skill == T.Skill.NONE) & (state.busy > 0) & (state.hist_count > 0)
+    if not bool(jnp.any(waiting)):
+        return state
+    slot = (state.hist_count - 1) % T.HISTORY_LEN
+    last = jnp.arange(T.HISTORY_LEN)[None, :] == slot[:, None]
+    hist = jnp.where(waiting[:, None] & last, int(T.Outcome.RUNNING), state.hist_outcome)
+    return state._replace(hist_outcome=hist)
+
+
 def commands_to_action(commands: list[M.Command | None], params: T.Params) -> T.Action:
     """Host commands of one episode (None = nothing) -> an Action."""
     return M.command_arrays({(a,): c for a, c in enumerate(commands) if c is not None},
@@ -142,7 +155,7 @@ class TransportEnv(gymnasium.Env):
         return episodes.split_ids(self.split, 1, start=index)[0]
 
     def _observe(self):
-        host = H.HostBatch(self.state, self.params, batched=False)
+        host = H.HostBatch(_as_seen(self.state), self.params, batched=False)
         ep = host.episode(0)
         deciding = host.needs_decision()[0]
         self.menus = [M.build_menu(ep, a, self.allow_message)[:MAX_MENU] for a in range(self.params.num_agents)]

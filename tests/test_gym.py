@@ -125,3 +125,17 @@ def test_vector_env_info_has_metrics_and_make_vec_works():
     assert np.allclose(info["transport_rate"], info["delivered"] / 10)
     with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
         gym_env.TransportVectorEnv(0)
+
+
+def test_an_explore_under_way_is_not_reported_as_a_success(env):
+    obs, _ = env.reset(seed=0, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
+    explore = next(i for i, o in enumerate(env.menus[0]) if o.command.skill == 2)
+    go = next(i for i, o in enumerate(env.menus[1]) if o.command.skill == 1)  # Bob: a short walk
+    obs, *_ = env.step(np.array([explore, go]))
+    assert not obs["Alice"]["decide"] and obs["Bob"]["decide"]  # Alice explores for 340 frames
+    line = [ln for ln in obs["Alice"]["text"].splitlines() if "explore current room" in ln and "frame 0" in ln]
+    assert line and "running" in line[0] and "success" not in line[0]
+    while not obs["Alice"]["decide"]:
+        obs, *_ = env.step(np.array([0, 0]))
+    line = [ln for ln in obs["Alice"]["text"].splitlines() if "explore current room" in ln and "frame 0" in ln]
+    assert line and "success" in line[0]
