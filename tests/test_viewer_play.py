@@ -64,3 +64,27 @@ def test_play_cli_ends_cleanly_at_the_end_of_input(monkeypatch, capsys):
     assert cli.main(["play", EID]) == 0
     out = capsys.readouterr()
     assert "stopped at frame" in out.out and "Traceback" not in out.err
+
+
+def test_every_subcommand_and_flag_of_the_three_command_lines_has_help():
+    import argparse
+
+    from agents import cli as agents_cli
+    from llawco import cli as llawco_cli
+
+    missing = []
+
+    def walk(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                helps = {c.dest: c.help for c in action._choices_actions}
+                for name, sub in action.choices.items():
+                    if not helps.get(name):
+                        missing.append(f"{path} {name}")
+                    walk(sub, f"{path} {name}")
+            elif not action.help and not isinstance(action, argparse._HelpAction):
+                missing.append(f"{path} {'/'.join(action.option_strings) or action.dest}")
+
+    for module, name in ((cli, "jaxworld"), (agents_cli, "agents"), (llawco_cli, "llawco")):
+        walk(module.build_parser(), name)
+    assert missing == []
