@@ -17,6 +17,7 @@ from agents.planners import Decision, LLMPlanner, clean_message, split_thought
 from jaxworld.trace import Choice, DecisionRecord, Message
 from jaxworld.trace import Command as TracedCommand
 from jaxworld import types as T
+from jaxworld.messages import decode
 from jaxworld.text import parse as P
 from jaxworld.text.host import MSG_COUNT, Episode, HostBatch, no_gc_pauses
 from jaxworld.text.menu import Command, Option, build_menu_with_lines, option_text
@@ -120,7 +121,9 @@ class Decider:
             tr = traces[e]
             tr.close_previous(a, OUTCOME_NAMES[truth.outcome[e][a]])
             ep = host.episode(e)
-            cmd = Command(int(jax_act.skill[e, a]), int(jax_act.arg0[e, a]), int(jax_act.arg1[e, a]))
+            skill = int(jax_act.skill[e, a])
+            text = decode(jax_act.msg[e, a], int(jax_act.msg_len[e, a])) if skill == T.Skill.SEND_MESSAGE else ""
+            cmd = Command(skill, int(jax_act.arg0[e, a]), int(jax_act.arg1[e, a]), text)
             menu = prompt = lines = None
             if self.trace_jax_prompts:  # observations for behaviour cloning and the law pipeline
                 menu, lines = build_menu_with_lines(ep, a, allow_message=False)

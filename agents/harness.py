@@ -29,7 +29,21 @@ from agents.planners import make_planner
 from agents.rounds import RoundLoop, compile_world
 from jaxworld.trace import EpisodeTrace, TraceWriter, read_records
 from jaxworld import episodes, policies
+from jaxworld.policies.population import Population, habit_names
 from jaxworld import types as T
+
+
+def population_of(options: dict) -> Population:
+    """A population seat's Population from its options: prevalence (habit -> p), seed, epsilon_rate."""
+    unknown = sorted(set(options) - {"prevalence", "seed", "epsilon_rate"})
+    if unknown:
+        raise ValueError(f"population seat: unknown option(s) {unknown}; allowed: prevalence, seed, epsilon_rate")
+    if "prevalence" not in options:
+        return Population(seed=options.get("seed", 0), epsilon_rate=options.get("epsilon_rate", 0.2))
+    prevalence = options["prevalence"]
+    if not isinstance(prevalence, dict):
+        raise ValueError(f"population seat: prevalence must be a mapping of habit -> p, got {prevalence!r}")
+    return Population.of(seed=options.get("seed", 0), epsilon_rate=options.get("epsilon_rate", 0.2), **prevalence)
 
 
 def rate(x: float) -> str:
@@ -116,8 +130,9 @@ class Harness:
         self.team = [s.planner for s in self.seats]
         A = self.params.num_agents
         # Every agent gets an entry of the JAX team policy; LLM seats' entries are never used.
-        jax_team = tuple(self.seats[self.seat_of(i)].planner if self.seats[self.seat_of(i)].is_jax else "heuristic"
-                         for i in range(A))
+        self.population = next((population_of(s.options) for s in self.seats if s.planner == "population"), None)
+        entry = lambda s: (self.population if s.planner == "population" else s.planner) if s.is_jax else "heuristic"  # noqa: E731
+        jax_team = tuple(entry(self.seats[self.seat_of(i)]) for i in range(A))
         self.world = compile_world(self.params, jax_team, cfg["round_frames"])
         self.decider = Decider(self.planners, self.team, self.seat_of, self._ask, self.params, cfg["style"],
                                cfg["seed"], cfg["reask"], cfg["default_action"], cfg["trace_prompts"],
@@ -128,6 +143,14 @@ class Harness:
     def _seat_sampling(self, seat: Seat) -> Sampling:
         over = seat.options.pop("sampling", None) if seat.options else None
         return Sampling(**{**self.config["sampling"], **(over or {})})
+
+    def _habits(self, episode_id: str) -> list[list[str]] | None:
+        """Per agent, the habits a population seat drew in this episode (None without one)."""
+        if self.population is None:
+            return None
+        drawn = habit_names(self.population.draw(episodes.specs([episode_id]), self.params)[0])
+        return [drawn[a] if self.seats[self.seat_of(a)].planner == "population" else []
+                for a in range(self.params.num_agents)]
 
     def seat_of(self, agent: int) -> int:
         return agent % len(self.seats)
@@ -166,7 +189,7 @@ class Harness:
 
         def finish(trace: EpisodeTrace, metrics: dict, status: str) -> None:
             writer.write(trace.finish(status, metrics, self.config_hash, T.WORLD_VERSION, self._world_params,
-                                      self.team))
+                                      self.team, self._habits(trace.episode_id)))
             if status != "backend_error":
                 bar.episode_done()
 

@@ -197,13 +197,13 @@ class RoundLoop:
     def _metrics(self, state, rows) -> dict[int, dict]:
         """dynamics.metrics of the given rows of a batched state, as Python scalars (one transfer)."""
         got = jax.device_get(self.world.metrics(state))
-        return {int(e): {k: v[e].item() for k, v in got.items()} for e in rows}
+        return {int(e): dynamics.exact_metrics({k: v[e].item() for k, v in got.items()}) for e in rows}
 
     def _action(self, commands: dict[tuple[int, int], Command], jax_act, deciding: np.ndarray) -> T.Action:
         action = command_arrays(commands, deciding.shape, self.params)
         if jax_act is not None:
             for a in range(deciding.shape[1]):
                 if self.seat_of(a) in self.jax_seats:
-                    for mine, theirs in zip(action[:3], jax_act[:3]):
+                    for mine, theirs in zip(action, jax_act):  # a JAX seat's message text too
                         mine[:, a] = theirs[:, a]
         return action

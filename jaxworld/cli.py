@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 
@@ -59,7 +60,9 @@ def _cmd_eval(args) -> int:
     from jaxworld.files import check_writable, write_json_atomic
 
     params = parse_overrides(args.overrides)
-    agents = tuple(a.strip() for a in args.agents.split(",") if a.strip())
+    names = tuple(a.strip() for a in args.agents.split(",") if a.strip())
+    population = _population(args)
+    agents = tuple(population if n == "population" else n for n in names)
     for name in agents:
         policies.get_policy(name)
     if args.json:
@@ -69,23 +72,68 @@ def _cmd_eval(args) -> int:
     metrics = rollout.run(ids, agents, params, batch_size=args.batch_size)
     seconds = time.perf_counter() - t0
     summary = report.summarize(ids, metrics)
-    label = "+".join(agents)
+    label = "+".join(names)
+    habits = None
+    if "population" in names:  # what each agent drew, recorded with its episode
+        from jaxworld.policies.population import habit_names
+
+        drawn = population.draw(episodes.specs(ids), params)
+        habits = [habit_names(f) for f in drawn]
     print(f"{len(ids)} episodes of {args.split!r}, agents {label}, {seconds:.1f} s (compile included)")
     print(report.markdown_table({label: summary}))
     if args.json:
         payload = {
             "split": args.split,
-            "agents": list(agents),
+            "agents": list(names),
             "params": dataclasses.asdict(params),
             "world_version": T.WORLD_VERSION,
             "seconds": seconds,
             "summary": summary,
             "episodes": [
-                {"id": eid, **{k: np.asarray(v[i]).item() for k, v in metrics.items()}}
+                {"id": eid, **{k: np.asarray(v[i]).item() for k, v in metrics.items()},
+                 **({"habits": habits[i]} if habits is not None else {})}
                 for i, eid in enumerate(ids)
             ],
         }
+        if population is not None and "population" in names:
+            payload["population"] = {"prevalence": dict(population.prevalence), "seed": population.seed,
+                                     "epsilon_rate": population.epsilon_rate}
         write_json_atomic(args.json, payload)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _population(args):
+    """The Population of `--agents population` from --habit NAME=P items and --population-seed."""
+    from jaxworld.policies.population import DEFAULT_PREVALENCE, Population
+
+    if not args.habit:
+        return Population(tuple(DEFAULT_PREVALENCE.items()), args.population_seed)
+    given = {}
+    for item in args.habit:
+        name, sep, raw = item.partition("=")
+        try:
+            given[name] = float(raw) if sep else math.nan
+        except ValueError:
+            raise ValueError(f"--habit {item!r}: the prevalence must be a number in [0, 1]") from None
+    return Population.of(seed=args.population_seed, **given)
+
+
+def _cmd_economy(args) -> int:
+    from jaxworld import economy
+    from jaxworld.files import check_writable, write_json_atomic
+
+    params = parse_overrides(args.overrides)
+    if args.json:
+        check_writable(args.json)
+    t0 = time.perf_counter()
+    result = economy.economy(args.split, args.episodes, params, batch_size=args.batch_size)
+    result["seconds"] = time.perf_counter() - t0
+    print(f"{args.episodes} episodes of {args.split!r}, world v{T.WORLD_VERSION}: plain heuristic Comp. "
+          f"{result['heuristic']:.3f}; {result['seconds']:.0f} s")
+    print(economy.markdown(result))
+    if args.json:
+        write_json_atomic(args.json, {**result, "params": dataclasses.asdict(params)})
         print(f"wrote {args.json}")
     return 0
 
@@ -162,11 +210,23 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=positive_int, default=None,
                     help="how many (default: the whole split; 100 for train)")
     ev.add_argument("--start", type=non_negative_int, default=0, help="first episode index")
-    ev.add_argument("--agents", default="heuristic", help="comma-separated, agent i plays name[i %% n]")
+    ev.add_argument("--agents", default="heuristic",
+                    help="comma-separated (heuristic, oracle, random, population), agent i plays name[i %% n]")
+    ev.add_argument("--habit", action="append", default=[], metavar="NAME=P",
+                    help="population: a habit's prevalence in [0, 1] (repeat; default: every habit at 0.15)")
+    ev.add_argument("--population-seed", type=int, default=0, help="population: the seed of the habit draw")
     ev.add_argument("--batch-size", type=positive_int, default=1024, help="episodes per compiled batch")
     ev.add_argument("--json", default=None, help="write per-episode metrics and the summary here")
     ev.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters, e.g. move_frames=10")
     ev.set_defaults(func=_cmd_eval)
+
+    eco = sub.add_parser("economy", help="paired differences: each habit, rare vs enough, room division")
+    eco.add_argument("--split", default="test", choices=episodes.SPLITS)
+    eco.add_argument("--episodes", type=positive_int, default=512, help="how many episodes (paired)")
+    eco.add_argument("--batch-size", type=positive_int, default=512, help="episodes per compiled batch")
+    eco.add_argument("--json", default=None, help="write the rows here")
+    eco.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters")
+    eco.set_defaults(func=_cmd_economy)
 
     ids = sub.add_parser("ids", help="print the episode ids of a split")
     ids.add_argument("split", choices=episodes.SPLITS, help="a split: " + ", ".join(episodes.SPLITS))
@@ -237,8 +297,12 @@ def add_common_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def run_parsed(args) -> int:
-    """Run a parsed subcommand. Bad input (a ValueError, a missing file) is one line on stderr and exit
-    code 2; `--debug` raises it with its traceback instead."""
+    """Run a parsed subcommand (with JAX's persistent compilation cache on, see jaxworld.compile_cache).
+    Bad input (a ValueError, a missing file) is one line on stderr and exit code 2; `--debug` raises it
+    with its traceback instead."""
+    from jaxworld import compile_cache
+
+    compile_cache.enable()
     try:
         return args.func(args)
     except (ValueError, OSError) as e:

@@ -180,6 +180,19 @@ def metrics(state: T.State) -> dict[str, jax.Array]:
     }
 
 
+def exact_metrics(m: dict) -> dict:
+    """Host copies of `metrics` (numpy arrays or Python scalars) with the rates computed exactly from the
+    integer counts: 7 of 10 delivered is exactly 0.7 (float32 division under jit gives 0.699999988, which
+    a threshold of 0.7 would file as a failure)."""
+    out = dict(m)
+    delivered = np.asarray(m["delivered"]).astype(np.int64)
+    rate = delivered / np.float64(T.NUM_TARGETS)
+    out["transport_rate"] = rate if rate.ndim else float(rate)
+    success = delivered >= T.NUM_TARGETS
+    out["success"] = success if success.ndim else bool(success)
+    return out
+
+
 def make_action(params: T.Params, skill, arg0=0, arg1=0, text: str | None = None, agent_count=None):
     """Host-side helper: the same command for every agent (handy in tests and examples)."""
     A = params.num_agents if agent_count is None else agent_count

@@ -60,4 +60,4 @@ def run(ids: list[str], agents: tuple[str, ...] = ("heuristic",), params: T.Para
         _, m = run_batch(specs, agents, params)
         for k, v in m.items():
             out.setdefault(k, []).append(np.asarray(v)[:n])
-    return {k: np.concatenate(v) for k, v in out.items()}
+    return dynamics.exact_metrics({k: np.concatenate(v) for k, v in out.items()})

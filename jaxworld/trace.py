@@ -141,6 +141,7 @@ class EpisodeRecord:
     metrics: dict
     decisions: list[DecisionRecord]
     error: str | None = None
+    habits: list[list[str]] | None = None  # per agent, the habits a population seat drew (None: no such seat)
 
     def agents(self) -> list[int]:
         """The agents that decided at least once, in order."""
@@ -154,7 +155,7 @@ class EpisodeRecord:
         return {"schema": SCHEMA, "episode_id": self.episode_id, "config_hash": self.config_hash,
                 "world_version": self.world_version, "params": self.params, "team": self.team,
                 "status": self.status, "metrics": self.metrics,
-                "decisions": [d.to_json() for d in self.decisions], "error": self.error}
+                "decisions": [d.to_json() for d in self.decisions], "error": self.error, "habits": self.habits}
 
     @classmethod
     def from_json(cls, d: dict, where: str = "") -> "EpisodeRecord":
@@ -165,7 +166,8 @@ class EpisodeRecord:
                 f"reads schema {SCHEMA} only (schema 1 kept no menus or choices); run `agents eval` again into "
                 f"a new output folder")
         return cls(d["episode_id"], d["config_hash"], d["world_version"], d["params"], d["team"], d["status"],
-                   d["metrics"], [DecisionRecord.from_json(x) for x in d["decisions"]], d.get("error"))
+                   d["metrics"], [DecisionRecord.from_json(x) for x in d["decisions"]], d.get("error"),
+                   d.get("habits"))
 
 
 class EpisodeTrace:
@@ -195,10 +197,10 @@ class EpisodeTrace:
         self.count[rec.agent] += 1
 
     def finish(self, status: str, metrics: dict, config_hash: str, world_version: int, params: dict,
-               team: list[str]) -> EpisodeRecord:
+               team: list[str], habits: list[list[str]] | None = None) -> EpisodeRecord:
         m = dict(metrics, tokens=self.tokens, parse_failures=self.parse_failures, llm_calls=self.llm_calls)
         return EpisodeRecord(self.episode_id, config_hash, world_version, params, team, status, m,
-                             self.decisions, self.error)
+                             self.decisions, self.error, habits)
 
 
 class TraceWriter:

@@ -9,6 +9,7 @@ import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2 --xla_backend_optimization_level=0")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("JAXWORLD_COMPILE_CACHE", "off")  # tests compile afresh and write nothing to ~/.cache
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 import functools  # noqa: E402

@@ -88,3 +88,30 @@ def test_llawco_cli_takes_overrides_after_the_config(capsys):
     assert "cpu_demo.yaml: k: Input should be greater than 0 (got 0)" in capsys.readouterr().err
     assert main(["ablate", "--config", CPU_DEMO, "ablate.variants=[w/o all]"]) == 2
     assert "ablate.variants.0: Input should be 'full', 'no_sft'" in capsys.readouterr().err
+
+
+def test_the_compilation_cache_is_on_by_default_and_can_be_moved_or_turned_off(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    from jaxworld import compile_cache
+
+    monkeypatch.setenv("JAXWORLD_COMPILE_CACHE", "off")
+    assert compile_cache.cache_dir() is None
+    monkeypatch.setenv("JAXWORLD_COMPILE_CACHE", str(tmp_path / "c"))
+    assert compile_cache.cache_dir() == str(tmp_path / "c")
+    monkeypatch.delenv("JAXWORLD_COMPILE_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert compile_cache.cache_dir() == str(tmp_path / "xdg" / "jaxworld" / "jax")
+    # A command line run fills the cache (in a fresh process: the suite's own has it off).
+    env = {**os.environ, "JAXWORLD_COMPILE_CACHE": str(tmp_path / "run")}
+    out = subprocess.run([sys.executable, "-m", "jaxworld.cli", "show", episode_ids(1)[0]], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert any((tmp_path / "run").iterdir())
+
+
+def episode_ids(n):
+    from jaxworld import episodes
+
+    return episodes.split_ids("tdw24-test", n)

@@ -349,3 +349,15 @@ def test_dynamics_match_the_pinned_world(test_ids):
 
 
 PINNED_WORLD_DIGEST = "c7d22d749ee9927c67eaa9ad895d5deb0235499ea66651225cdae334aebd8493"
+
+
+def test_rates_are_exact_from_integer_counts():
+    """7 of 10 delivered is exactly 0.7 on the host (float32 under jit gives 0.699999988, and tau=0.7 then
+    filed a 7/10 episode as a failure)."""
+    import json
+
+    m = dynamics.exact_metrics({"delivered": np.array([7, 10, 0]), "frames": np.array([1, 2, 3])})
+    assert m["transport_rate"].tolist() == [0.7, 1.0, 0.0] and m["success"].tolist() == [False, True, False]
+    one = dynamics.exact_metrics({"delivered": 7})
+    assert one["transport_rate"] == 0.7 and one["transport_rate"] >= 0.7 and json.dumps(one["transport_rate"]) == "0.7"
+    assert one["success"] is False

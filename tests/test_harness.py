@@ -77,6 +77,7 @@ def test_every_planner_end_to_end_with_scripted_backend(tmp_path, planner):
     if planner in ("roco", "coela", "commpartnr"):
         said = [d for d in llm if d["choice"]["command"]["skill"] == "send_message"]
         assert said
+    assert all(e["transport_rate"] == e["delivered"] / 10 for e in results["episodes"])  # exact, not float32
     results_json = json.loads((tmp_path / planner / "results.json").read_text())
     assert results_json["config_hash"] and results_json["packages"]["jax"]
     assert (tmp_path / planner / "results.md").read_text().startswith(f"# {planner}")
@@ -412,3 +413,33 @@ def test_split_thought_is_linear_and_splits_at_line_starts():
                    "thought:" + "\n" * 200_000 + "x", " \n" * 100_000, "\n action \n" * 20_000):
         split_thought(answer)
     assert time.perf_counter() - start < 5.0  # quadratic regexes took ~8-10 s on 40,000 newlines alone
+
+
+def test_a_population_seat_plays_as_the_rollout_and_traces_its_habits(tmp_path):
+    """A population seat in the harness plays exactly as jaxworld.rollout does (messages included), and
+    each episode's record names the habits its agents drew."""
+    from jaxworld import episodes, rollout
+    from jaxworld import types as T
+    from jaxworld.policies.population import Population
+
+    options = {"prevalence": {"chatter": 1.0, "divide_rooms": 1.0, "no_containers": 0.5}, "seed": 3}
+    cfg = {"name": "pop", "split": "tdw24-test", "episodes": 4, "batch_size": 4, "world": WORLD,
+           "agents": [{"planner": "population", "options": options}], "output": str(tmp_path / "pop")}
+    results = Harness(cfg, {}).run(progress=False)
+    pop = Population.of(seed=3, **options["prevalence"])
+    ids = episodes.split_ids("tdw24-test", 4)
+    ref = rollout.run(ids, (pop,), T.Params(**WORLD), batch_size=4)
+    got = {e["episode_id"]: e for e in results["episodes"]}
+    for i, eid in enumerate(ids):
+        assert got[eid]["delivered"] == ref["delivered"][i] and got[eid]["frames"] == ref["frames"][i]
+        assert got[eid]["messages"] == ref["messages"][i] > 0
+    recs = load_records(str(tmp_path / "pop"))
+    drawn = pop.draw(episodes.specs([r.episode_id for r in recs]), T.Params(**WORLD))
+    for rec, flags in zip(recs, drawn):
+        assert rec.habits and all({"chatter", "divide_rooms"} <= set(h) for h in rec.habits)
+        assert [("no_containers" in h) for h in rec.habits] == flags[:, 0].tolist()
+        said = [d.choice.text for d in rec.decisions if d.command.skill == "send_message"]
+        assert said[0].startswith("send a message: Let us divide the rooms")
+        assert any(m.text.startswith("Let us divide") for d in rec.decisions for m in d.received)
+    with pytest.raises(ValueError, match="population: unknown habit 'chater'"):
+        Harness({**cfg, "agents": [{"planner": "population", "options": {"prevalence": {"chater": 1}}}]}, {})

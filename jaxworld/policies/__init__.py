@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jaxworld import types as T
 from jaxworld.policies.heuristic import heuristic_policy
 from jaxworld.policies.oracle import oracle_policy
+from jaxworld.policies.population import Population
 from jaxworld.policies.random_agent import random_policy
 
 Policy = Callable[[jax.Array, T.State, T.Params], T.Action]
@@ -25,17 +26,23 @@ POLICIES: dict[str, Policy] = {
     "oracle": oracle_policy,
     "random": random_policy,
 }
-NAMES = tuple(POLICIES)
+NAMES = tuple(POLICIES) + ("population",)
 
 
-def get_policy(name: str) -> Policy:
+def get_policy(name: "str | Population") -> Policy:
+    """The policy called `name`, or a Population's (`population` alone is the default mix)."""
+    if isinstance(name, Population):
+        return name.policy()
+    if name == "population":
+        return Population().policy()
     if name not in POLICIES:
-        raise ValueError(f"unknown JAX agent {name!r}; allowed: {', '.join(POLICIES)}")
+        raise ValueError(f"unknown JAX agent {name!r}; allowed: {', '.join(NAMES)}")
     return POLICIES[name]
 
 
-def team_policy(names: tuple[str, ...]) -> Policy:
-    """Agent i follows policy names[i % len(names)] (e.g. ('heuristic', 'random'))."""
+def team_policy(names: tuple) -> Policy:
+    """Agent i follows policy names[i % len(names)] (e.g. ('heuristic', 'random'); an entry may be a
+    Population)."""
     policies = [get_policy(n) for n in names]
 
     def policy(key, state, params):

@@ -23,6 +23,20 @@ from jaxworld.observation import object_locations, true_mem_state
 CONTAINER_PHASE = 0.5
 # Head for the bed when the remaining frames fall below this multiple of the estimated trip.
 RETURN_MARGIN = 1.3
+LATE_RETURN_MARGIN = 0.7  # the `return_late` habit's margin: too little for a slow trip
+
+
+class Habits(NamedTuple):
+    """One agent's habits in an episode (bool scalars; see jaxworld.policies.population)."""
+
+    no_containers: jax.Array
+    re_explore: jax.Array
+    chatter: jax.Array
+    wander: jax.Array
+    return_late: jax.Array
+    small_trips: jax.Array
+    announce: jax.Array  # send the room-division message now
+    my_rooms: jax.Array  # bool[R]: the rooms left to this agent by a division (all rooms when none)
 
 
 class Belief(NamedTuple):
@@ -61,8 +75,9 @@ def _action(skill, arg0=0, arg1=0):
     return jnp.stack([jnp.int32(skill), jnp.asarray(arg0, jnp.int32), jnp.asarray(arg1, jnp.int32)])
 
 
-def decide(state: T.State, a, belief: Belief, params: T.Params) -> jax.Array:
-    """int32[3] = (skill, arg0, arg1) for agent a under `belief`."""
+def decide(state: T.State, a, belief: Belief, params: T.Params, habits: "Habits | None" = None) -> jax.Array:
+    """int32[3] = (skill, arg0, arg1) for agent a under `belief`. `habits`: the agent's habit flags (the
+    behaviour population, :mod:`jaxworld.policies.population`); None is the plain heuristic."""
     hands = state.hands[a]
     held = hands >= 0
     safe = jnp.maximum(hands, 0)
@@ -83,8 +98,10 @@ def decide(state: T.State, a, belief: Belief, params: T.Params) -> jax.Array:
     capacity = free + space
     trip = path_estimate(state, a, state.bed_room, state.bed_pos)
     frames_left = params.max_frames - state.frame
-    late = frames_left < RETURN_MARGIN * trip * params.move_frames + params.drop_frames + 20
-    go_bed = carrying & ((capacity == 0) | late)
+    margin = RETURN_MARGIN if habits is None else jnp.where(habits.return_late, LATE_RETURN_MARGIN, RETURN_MARGIN)
+    late = frames_left < margin * trip * params.move_frames + params.drop_frames + 20
+    full = capacity == 0 if habits is None else (capacity == 0) | habits.small_trips
+    go_bed = carrying & (full | late)
 
     available = belief.known & (belief.state == T.MemState.ON_FLOOR) & state.obj_valid & ~belief.claimed
     dist = path_estimate(state, a, belief.room, belief.pos)
@@ -95,17 +112,35 @@ def decide(state: T.State, a, belief: Belief, params: T.Params) -> jax.Array:
     # 3. Early on, fetch a container first.
     early = state.frame < CONTAINER_PHASE * params.max_frames
     want_cont = early & ~has_container & (free >= 1) & (jnp.sum(target_hand) <= 1) & (cont_dist[nearest_cont] < big)
+    if habits is not None:
+        want_cont &= ~habits.no_containers
     # 4. The nearest known target, if there is room for it.
     want_target = (capacity > 0) & (free > 0) & (target_dist[nearest_target] < big)
     # 5. Explore: this room, else the nearest room not fully seen.
     room_open = state.room_valid & (belief.room_status != T.RoomStatus.ALL)
+    if habits is not None:  # rooms left to a partner who announced a division are not this agent's
+        mine = room_open & habits.my_rooms
+        room_open = jnp.where(mine.any(), mine, room_open)
     here_open = room_open[state.agent_room[a]]
     room_cost = jnp.where(room_open, state.room_dist[state.agent_room[a]], big)
     next_room = jnp.argmin(room_cost)
     any_open = room_open.any()
 
-    choices = [
-        (put, _action(T.Skill.PUT_IN, held_target, container)),
+    choices = [(put, _action(T.Skill.PUT_IN, held_target, container))]
+    if habits is not None:
+        here = state.agent_room[a]
+        last = state.hist_skill[a, (state.hist_count[a] - 1) % T.HISTORY_LEN]
+        again = habits.re_explore & state.room_valid[here] & (state.hist_count[a] > 0) & (last != T.Skill.EXPLORE)
+        seen = state.room_valid & (belief.room_status == T.RoomStatus.ALL) & (jnp.arange(T.MAX_ROOMS) != here)
+        wander = habits.wander & (state.decisions[a] % 3 == 2) & seen.any()
+        seen_room = jnp.argmin(jnp.where(seen, state.room_dist[here], big))
+        choices += [
+            (habits.announce, _action(T.Skill.SEND_MESSAGE)),
+            (habits.chatter & (state.decisions[a] % 4 == 1), _action(T.Skill.SEND_MESSAGE)),
+            (again & ~go_bed, _action(T.Skill.EXPLORE)),
+            (wander & ~go_bed & ~want_target, _action(T.Skill.GO_TO, seen_room)),
+        ]
+    choices += [
         (go_bed, _action(T.Skill.TRANSPORT)),
         (want_cont, _action(T.Skill.GRASP_CONTAINER, nearest_cont)),
         (want_target, _action(T.Skill.GRASP_TARGET, nearest_target)),
