@@ -189,3 +189,16 @@ def test_page_in_a_browser_scrubs_through_decisions(browser, site, tmp_path):
     assert (img.reshape(-1, 3) != 255).any(1).mean() > 0.3
     assert errors == []
     page.close()
+
+
+def test_an_aborted_episode_replays_to_its_traced_end(tmp_path):
+    folder = tmp_path / "aborted"  # random agents try skills that cannot start: invalid actions
+    cfg = {"name": "view", "split": "tdw24-test", "episodes": 1, "batch_size": 2, "agents": [{"planner": "random"}],
+           "world": WORLD, "output": str(folder), "max_invalid": 2}
+    Harness(cfg, {}).run(progress=False)
+    rec = load_records(str(folder))[0]
+    assert rec.status == "aborted"
+    rp = html_view.replay(rec)
+    assert int(rp.states[-1].frame) == rec.metrics["frames"] < WORLD["max_frames"]
+    page = html_view.episode_page(rp)
+    assert '"status": "aborted"' in page
