@@ -440,8 +440,8 @@ function drawMap(state, viewer) {
   const [bx, by] = S.bed;
   svg.appendChild(el("rect", {x: cx(bx) - CELL / 2 + 2, y: cy(by) + 3, width: 2 * CELL - 4, height: CELL - 6,
     rx: 4, fill: "#8d6e63", stroke: WALL}));
-  svg.appendChild(el("text", {x: cx(bx) - CELL / 2 + 6, y: cy(by) + CELL / 2 + 4, "font-size": 11, fill: "#fff"},
-    "bed " + state.delivered + "/" + S.targets));
+  svg.appendChild(el("text", {x: cx(bx) - CELL / 2 + 2, y: cy(by) + 1, "font-size": 10, "font-weight": "bold",
+    fill: "#5d4037"}, "bed " + state.delivered + "/" + S.targets));
   // Objects where they are (or, in memory view, where the viewer believes they are).
   const placed = {};
   function put(o, x, y, ghost, note) {
@@ -476,21 +476,27 @@ function drawMap(state, viewer) {
   const recent = {};
   for (const [sender, frame, text] of state.messages) if (state.frame - frame <= 150) recent[sender] = text;
   state.agents.forEach((ag, a) => {
-    let [x, y] = ag.pos;
+    let [x, y] = ag.pos, hands = ag.hands, who = S.agents[a], ghost = false;
     if (mem && a !== viewer) {
+      // A partner as the viewer last saw it: in that room (drawn at its centre), holding what it held then.
       const seen = mem.partners.find(p => p[0] === a);
-      if (!seen || seen[1] < 0) return;
+      const room = seen && S.rooms.find(r => r.index === seen[2]);
+      if (!seen || seen[1] < 0 || !room) return;
+      x = Math.floor((room.rect[0] + room.rect[2] - 1) / 2); y = Math.floor((room.rect[1] + room.rect[3] - 1) / 2);
+      hands = seen[3]; who = S.agents[a] + " (seen f" + seen[1] + ")"; ghost = true;
     }
     const px = cx(x) + CELL / 2, py = cy(y) + CELL / 2;
-    const g = el("g", {class: "agent", "data-agent": a});
+    const g = el("g", {class: "agent", "data-agent": a, opacity: ghost ? 0.55 : 1});
     g.appendChild(el("circle", {cx: px, cy: py, r: CELL / 2 - 3, fill: AGENT_COLOURS[a % 8], stroke: WALL,
+      "stroke-dasharray": ghost ? "3,2" : "none",
       "stroke-width": a === viewer || (decisions[current] && decisions[current].agent === a) ? 3 : 1.5}));
     g.appendChild(el("text", {x: px - 4, y: py + 4, "font-size": 12, fill: "#fff", "font-weight": "bold"}, S.agents[a][0]));
-    const held = ag.hands.map(o => o < 0 ? "-" : (S.objects[o].name + " " + S.objects[o].id +
-      (S.objects[o].container ? " [" + state.objects.filter(ob => ob[4] === o).length + "]" : "")));
+    const held = hands.map(o => o < 0 ? "-" : (S.objects[o].name + " " + S.objects[o].id +
+      (S.objects[o].container && !ghost ? " [" + state.objects.filter(ob => ob[4] === o).length + "]" : "")));
     g.appendChild(el("text", {x: px - CELL / 2, y: py + CELL / 2 + 9, "font-size": 9, fill: AGENT_COLOURS[a % 8],
-      "font-weight": "bold"}, S.agents[a] + ": " + held.join(" | ")));
-    g.appendChild(el("title", {}, S.agents[a] + " in " + roomLabel(ag.room) + "; skill " + ag.skill + "; last outcome " + ag.outcome));
+      "font-weight": "bold"}, who + ": " + held.join(" | ")));
+    g.appendChild(el("title", {}, ghost ? who + " in " + roomLabel(mem.partners.find(p => p[0] === a)[2]) :
+      S.agents[a] + " in " + roomLabel(ag.room) + "; skill " + ag.skill + "; last outcome " + ag.outcome));
     svg.appendChild(g);
     if (recent[a] !== undefined) {
       const text = recent[a].length > 40 ? recent[a].slice(0, 40) + "..." : recent[a];
