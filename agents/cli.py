@@ -45,6 +45,10 @@ def _cmd_merge(args) -> int:
     results = merge(args.folders, args.output)
     print(results["table"])
     print(f"merged {len(args.folders)} folders: statuses {results['statuses']}  ->  {args.output}/results.json")
+    if results["scored"] < results["asked"] and not args.allow_partial:
+        print(f"agents merge: {results['asked'] - results['scored']} of {results['asked']} episodes are unscored "
+              f"(exit {EXIT_PARTIAL}; finish the shards that miss them, or pass --allow-partial)", file=sys.stderr)
+        return EXIT_PARTIAL
     return 0
 
 
@@ -93,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "over the config's whole episode list, as an unsharded run writes them.")
     mg.add_argument("folders", nargs="+", metavar="DIR", help="run folders (e.g. runs/eval/x/shard-*-of-4)")
     mg.add_argument("-o", "--output", required=True, help="the merged run's folder (e.g. runs/eval/x)")
+    mg.add_argument("--allow-partial", action="store_true",
+                    help=f"exit 0 even when episodes are unscored or missing (else exit {EXIT_PARTIAL})")
     mg.set_defaults(func=_cmd_merge)
     sv = sub.add_parser("serve", help="serve a local hf model over an OpenAI-compatible API")
     sv.add_argument("--model", required=True, help="a local model folder")

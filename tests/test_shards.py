@@ -56,6 +56,9 @@ def test_three_shards_merged_equal_a_single_run(tmp_path, capsys):
     assert len(list(run.glob("traces-*.jsonl"))) == 1
     partial = merge(folders[:2], str(tmp_path / "partial"))
     assert partial["asked"] == 5 and partial["scored"] == 4 and len(partial["unscored"]) == 1
+    assert cli.main(["merge", *folders[:2], "-o", str(tmp_path / "partial")]) == cli.EXIT_PARTIAL
+    assert "1 of 5 episodes are unscored" in capsys.readouterr().err
+    assert cli.main(["merge", *folders[:2], "-o", str(tmp_path / "partial"), "--allow-partial"]) == 0
 
 
 def test_merge_refuses_folders_of_other_configs_and_missing_results(tmp_path, capsys):
