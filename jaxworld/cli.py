@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_eval)
 
     eco = sub.add_parser("economy", help="paired differences: each habit, rare vs enough, room division")
-    eco.add_argument("--split", default="test", choices=episodes.SPLITS)
+    eco.add_argument("--split", default="test", choices=episodes.SPLITS, help="which episodes (default: test)")
     eco.add_argument("--episodes", type=positive_int, default=512, help="how many episodes (paired)")
     eco.add_argument("--batch-size", type=positive_int, default=512, help="episodes per compiled batch")
     eco.add_argument("--json", default=None, help="write the rows here")
