@@ -22,7 +22,7 @@ from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
 from llawco.laws import load_laws, save_laws
 from llawco.sections import AblateConfig, RunSection
-from llawco.sft import SFTConfig, SFTSettings, train
+from llawco.sft import NOT_LEARNED, SFTConfig, SFTSettings, served_base, train
 
 class AnalystConfig(pydantic.BaseModel):
     """Who writes reasons, laws, verdicts and thoughts: `rules`, or `llm` with a `backend`; the analyst's
@@ -131,7 +131,8 @@ def backbone_model(cfg: dict) -> str | None:
 
 
 def _sft_settings(cfg: dict) -> dict:
-    return {**cfg["sft"], "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
+    learned = {k: v for k, v in cfg["sft"].items() if k not in NOT_LEARNED}  # logging, checkpoints: same adapter
+    return {**learned, "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
 
 
 def sft_dir(cfg: dict) -> str:
@@ -275,6 +276,8 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
         if tuned:  # the law planner runs on the tuned model
             if cfg["sft"].get("lora", True):
                 backend["adapter"] = os.path.join(tuned, "adapter")
+                if served_base(tuned):  # modules trained in full live in the adapter's own base
+                    backend["model"] = served_base(tuned)
             else:
                 backend["model"] = os.path.join(tuned, "model")
     return eval_cfg
@@ -294,8 +297,10 @@ def register_adapter(base_urls, tuned: str, timeout: float = 60.0) -> str:
     import urllib.request
 
     name = adapter_name(tuned)
-    body = _json.dumps({"lora_name": name, "lora_path": os.path.abspath(os.path.join(tuned, "adapter"))}).encode()
+    adapter = os.path.abspath(os.path.join(tuned, "adapter"))
+    body = _json.dumps({"lora_name": name, "lora_path": adapter}).encode()
     for url in [base_urls] if isinstance(base_urls, str) else base_urls:
+        _check_served_base(url, adapter, timeout)
         req = urllib.request.Request(url.rstrip("/") + "/load_lora_adapter", body, {"Content-Type": "application/json"})
         try:
             urllib.request.urlopen(req, timeout=timeout).read()
@@ -306,6 +311,26 @@ def register_adapter(base_urls, tuned: str, timeout: float = 60.0) -> str:
         except urllib.error.URLError as e:
             raise ValueError(f"{url}: could not load adapter {name}: {e.reason}") from e
     return name
+
+
+def _check_served_base(url: str, adapter: str, timeout: float) -> None:
+    """Refuse to load an adapter into a server whose base model (the `root` of its model without a parent
+    in `/v1/models`, as vLLM lists it) is not the adapter's base, naming both; no check where the server
+    lists no such root."""
+    import json as _json
+    import urllib.error
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(url.rstrip("/") + "/models", timeout=timeout) as r:
+            listed = _json.load(r).get("data", [])
+    except (urllib.error.URLError, ValueError):
+        return  # a server that does not list its models (the load request itself says if it is down)
+    roots = [m.get("root") for m in listed if not m.get("parent") and m.get("root")]
+    if roots:
+        from agents.llm.hf import check_adapter_base  # (torch: only when an adapter is loaded)
+
+        check_adapter_base(adapter, roots[0])
 
 
 def evaluate(cfg: dict, model: str | None, tuned: str | None, backends=None) -> dict:

@@ -2,13 +2,26 @@
 assistant's turn only, its end token included.
 
 The adapter is saved with `save_pretrained` so that vLLM can serve it (`--lora-modules name=path`, with
-`--max-lora-rank` at least the adapter's rank), and as a merged model on request.
+`--max-lora-rank` at least the adapter's rank; tested against a real vLLM in tests/test_vllm.py), and as a
+merged model on request. It holds LoRA weights only: modules trained in full go into a copy of the base.
+
+Runs on a GPU when there is one (bf16 where supported), with gradient accumulation, gradient checkpointing,
+checkpoints and resume, and logging through `report_to`; `preset: large` holds LoRA settings for 8-14B
+models. This uses transformers' `Trainer` rather than TRL's `SFTTrainer`: TRL 1.20 imports with the
+transformers 5.27 installed here, but it brings datasets, pandas and pyarrow (289 MB), its trainer failed
+here while preparing a 16-row dataset (datasets 5.2 hashing it with dill 0.4.1: "Can't pickle
+MonthDayNano"), and what it would add is what this file already does in 40 lines: the loss mask from the
+chat template's generation markers (TRL's `assistant_only_loss`) and a weighted prompt loss (no TRL option).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import os
+import shutil
+from typing import Literal
 
 import pydantic
 
@@ -17,20 +30,41 @@ from jaxworld.config import Section
 IGNORE = -100
 
 
+# LoRA settings fit for 8-14B models (Qwen3-8B/14B, Llama-3-8B) on one 80 GB GPU: every linear layer,
+# rank 16, bf16 weights, gradient checkpointing, an effective batch of 16 through accumulation. The defaults
+# of the fields are the tiny CPU models' ("tiny"). A preset fills the keys a config leaves out.
+PRESETS: dict[str, dict] = {
+    "tiny": {},
+    "large": {"rank": 16, "alpha": 32, "dropout": 0.05,
+              "target_modules": ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"),
+              "batch_size": 2, "gradient_accumulation_steps": 8, "gradient_checkpointing": True,
+              "learning_rate": 1e-4, "warmup_steps": 20, "max_length": 4096, "save_steps": 200},
+}
+# Settings that change how a run is watched or saved, not what it learns (left out of cache keys).
+NOT_LEARNED = ("report_to", "logging_steps", "save_steps", "save_total_limit", "resume")
+
+
 class SFTSettings(Section):
     """How to fine-tune (the `sft` section of a pipeline config); the model may come from a backbone."""
 
     model: str | None = None
+    preset: Literal["tiny", "large"] | None = None  # PRESETS: defaults for the keys not given
     lora: bool = True
     rank: int = pydantic.Field(8, ge=1)
     alpha: int = pydantic.Field(16, ge=1)
     dropout: float = pydantic.Field(0.0, ge=0.0, lt=1.0)
     target_modules: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj")
-    # A LoRA on a barely trained base cannot move tied, frozen embeddings far: train the final norm too.
-    modules_to_save: tuple[str, ...] = ("norm",)
+    # Modules trained in full beside the LoRA (e.g. ("norm",): a LoRA on a barely trained base cannot move
+    # tied, frozen embeddings far). vLLM refuses adapters that carry such modules, so the served adapter
+    # holds the LoRA weights only and these modules are written into a copy of the base (`base/`) that the
+    # adapter is served on: `--model OUT/base --lora-modules NAME=OUT/adapter`.
+    modules_to_save: tuple[str, ...] = ()
     epochs: float = pydantic.Field(1.0, gt=0)
     batch_size: int = pydantic.Field(8, ge=1)
+    gradient_accumulation_steps: int = pydantic.Field(1, ge=1)
+    gradient_checkpointing: bool = False  # recompute activations in the backward pass: less memory, ~30% slower
     learning_rate: float = pydantic.Field(2e-4, gt=0)
+    warmup_steps: int = pydantic.Field(0, ge=0)
     max_length: int = pydantic.Field(2048, ge=8)
     seed: int = 0
     merge: bool = False
@@ -38,6 +72,20 @@ class SFTSettings(Section):
     # > 0: also learn the prompt text, with this weight on its mean token loss next to the answer's. A model
     # trained from scratch learns to read its observations much sooner this way (behaviour cloning).
     prompt_loss_weight: float = pydantic.Field(0.0, ge=0.0)
+    device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when torch sees a GPU
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = "auto"  # auto: bf16 on a GPU that has it, else fp32
+    save_steps: int = pydantic.Field(0, ge=0)  # a checkpoint every N optimizer steps (0: none)
+    save_total_limit: int = pydantic.Field(2, ge=1)
+    resume: bool = True  # continue from the last checkpoint of an interrupted run with the same data and settings
+    report_to: tuple[Literal["tensorboard", "wandb"], ...] = ()  # logs under OUT/checkpoints/runs for tensorboard
+    logging_steps: int = pydantic.Field(10, ge=1)
+
+    @pydantic.model_validator(mode="before")
+    @classmethod
+    def _preset(cls, v):
+        if isinstance(v, dict) and v.get("preset") in PRESETS:
+            return {**PRESETS[v["preset"]], **v}
+        return v
 
 
 class SFTConfig(SFTSettings):
@@ -104,26 +152,115 @@ def _collate(pad_id: int):
     return collate
 
 
+def resolve_device(device: str) -> str:
+    """`auto`: CUDA when torch sees a GPU, else the CPU."""
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("sft.device: cuda, but torch sees no CUDA device (allowed: auto, cpu, cuda)")
+    return device
+
+
+def resolve_precision(precision: str, device: str) -> str:
+    """`auto`: bf16 on a GPU that supports it, fp16 on an older GPU, fp32 on the CPU."""
+    import torch
+
+    if precision == "auto":
+        if device != "cuda":
+            return "fp32"
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp16"
+    if precision == "fp16" and device == "cpu":
+        raise ValueError("sft.precision: fp16 needs a GPU (allowed on the CPU: auto, fp32, bf16)")
+    return precision
+
+
+def _check_reporters(report_to) -> None:
+    import importlib.util
+
+    for name in report_to:
+        if importlib.util.find_spec(name) is None:
+            raise ValueError(f"sft.report_to: {name} needs the {name} package (pip install -e '.[train]' "
+                             f"for tensorboard, '.[wandb]' for wandb)")
+
+
+def _fingerprint(cfg: SFTConfig) -> str:
+    """What a checkpoint belongs to: the data and every setting that changes what is learned."""
+    h = hashlib.sha256()
+    with open(cfg.data, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    learned = {k: v for k, v in cfg.model_dump().items() if k not in NOT_LEARNED + ("output",)}
+    h.update(json.dumps(learned, sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def _checkpoints(cfg: SFTConfig) -> tuple[str, bool]:
+    """The checkpoint folder, and whether to resume from it: only checkpoints of the same data and
+    settings count (others are removed, so a changed run cannot continue a stale one)."""
+    from jaxworld.files import write_text_atomic
+
+    folder = os.path.join(cfg.output, "checkpoints")
+    stamp, key = os.path.join(folder, "fingerprint.txt"), _fingerprint(cfg)
+    if os.path.isdir(folder):
+        old = open(stamp).read().strip() if os.path.exists(stamp) else None
+        if old != key:
+            shutil.rmtree(folder)
+    write_text_atomic(stamp, key)
+    has = any(n.startswith("checkpoint-") for n in os.listdir(folder))
+    return folder, cfg.resume and has
+
+
 def train(cfg: SFTConfig) -> str:
-    """Fine-tune and save; returns the folder of the adapter (or of the full model)."""
+    """Fine-tune and save; returns the folder of the adapter (or of the full model).
+
+    On a GPU (device auto) in bf16 where it has it; gradient accumulation and checkpointing as configured;
+    checkpoints every `save_steps` with resume after an interruption; logs through `report_to`. The
+    adapter holds LoRA weights only (vLLM serves it); with `modules_to_save` those modules go into
+    OUT/base, the base the adapter is served on."""
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer, Trainer, TrainingArguments, set_seed
 
+    from agents.llm.hf import check_model_path
+
+    check_model_path(cfg.model)
+    device = resolve_device(cfg.device)
+    precision = resolve_precision(cfg.precision, device)
+    _check_reporters(cfg.report_to)
     set_seed(cfg.seed)
     tokenizer = AutoTokenizer.from_pretrained(cfg.model)
-    model = AutoModelForCausalLM.from_pretrained(cfg.model, dtype=torch.float32)
+    # LoRA keeps the frozen base in the half precision it trains in (a 14B base: 28 GB instead of 56);
+    # full fine-tuning keeps fp32 master weights and autocasts.
+    half = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(precision)
+    model = AutoModelForCausalLM.from_pretrained(cfg.model, dtype=half if (cfg.lora and half) else torch.float32)
+    if cfg.gradient_checkpointing:
+        model.config.use_cache = False
     if cfg.lora:
         from peft import LoraConfig, get_peft_model
 
+        if cfg.gradient_checkpointing:
+            model.enable_input_require_grads()  # frozen embeddings: checkpointed blocks still need a grad path
         model = get_peft_model(model, LoraConfig(
             r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout, target_modules=list(cfg.target_modules),
             modules_to_save=list(cfg.modules_to_save) or None, task_type="CAUSAL_LM"))
     data = [tokenize_example(tokenizer, r["messages"], cfg.max_length) for r in load_rows(cfg.data)]
+    folder, resume = _checkpoints(cfg)
+    # transformers 5.2x renamed gradient_checkpointing to activation_checkpointing (the old name warns).
+    fields = {f.name for f in dataclasses.fields(TrainingArguments)}
+    ac = "activation_checkpointing" if "activation_checkpointing" in fields else "gradient_checkpointing"
+    checkpointing = {ac: cfg.gradient_checkpointing}
+    if cfg.gradient_checkpointing:
+        checkpointing[ac + "_kwargs"] = {"use_reentrant": False}
     args = TrainingArguments(
-        output_dir=os.path.join(cfg.output, "checkpoints"), per_device_train_batch_size=cfg.batch_size,
+        output_dir=folder, per_device_train_batch_size=cfg.batch_size,
+        gradient_accumulation_steps=cfg.gradient_accumulation_steps, **checkpointing,
         num_train_epochs=cfg.epochs, max_steps=cfg.max_steps, learning_rate=cfg.learning_rate, seed=cfg.seed,
-        data_seed=cfg.seed, use_cpu=True, save_strategy="no", report_to=[], logging_steps=10,
-        warmup_steps=0, remove_unused_columns=False, disable_tqdm=False,
+        data_seed=cfg.seed, use_cpu=device == "cpu", bf16=precision == "bf16", fp16=precision == "fp16",
+        save_strategy="steps" if cfg.save_steps else "no", save_steps=cfg.save_steps or 500,
+        save_total_limit=cfg.save_total_limit, report_to=list(cfg.report_to) or "none",
+        logging_steps=cfg.logging_steps, warmup_steps=cfg.warmup_steps, remove_unused_columns=False,
+        disable_tqdm=False,
     )
     trainer_class = Trainer
     if cfg.prompt_loss_weight > 0:
@@ -136,12 +273,57 @@ def train(cfg: SFTConfig) -> str:
                 return (loss, out) if return_outputs else loss
 
         trainer_class = WeightedTrainer
-    trainer_class(model=model, args=args, train_dataset=data, data_collator=_collate(tokenizer.pad_token_id)).train()
-    adapter_dir = os.path.join(cfg.output, "adapter" if cfg.lora else "model")
-    model.save_pretrained(adapter_dir)
-    tokenizer.save_pretrained(adapter_dir)
+    trainer = trainer_class(model=model, args=args, train_dataset=data, data_collator=_collate(tokenizer.pad_token_id))
+    trainer.train(resume_from_checkpoint=True if resume else None)
+    out_dir = os.path.join(cfg.output, "adapter" if cfg.lora else "model")
+    model.save_pretrained(out_dir)
+    tokenizer.save_pretrained(out_dir)
+    if cfg.lora and cfg.modules_to_save:
+        split_modules_to_save(out_dir, cfg.model, os.path.join(cfg.output, "base"), tokenizer)
     if cfg.lora and cfg.merge:
         merged = model.merge_and_unload()
         merged.save_pretrained(os.path.join(cfg.output, "merged"))
         tokenizer.save_pretrained(os.path.join(cfg.output, "merged"))
-    return adapter_dir
+    return out_dir
+
+
+def split_modules_to_save(adapter_dir: str, base_model: str, base_dir: str, tokenizer=None) -> None:
+    """Make an adapter with `modules_to_save` servable by vLLM (which refuses such modules): their trained
+    weights go into a copy of the base model at `base_dir`, and the adapter keeps its LoRA weights only,
+    with `modules_to_save: null` and `base_dir` as its base. The copy with the adapter computes exactly
+    what the peft model with its saved modules does."""
+    from safetensors.torch import load_file, save_file
+    from transformers import AutoModelForCausalLM
+
+    from jaxworld.files import write_json_atomic
+
+    weights_path = os.path.join(adapter_dir, "adapter_model.safetensors")
+    weights = load_file(weights_path)
+    lora = {k: v for k, v in weights.items() if "lora_" in k}
+    full = {k.removeprefix("base_model.model."): v for k, v in weights.items() if "lora_" not in k}
+    base = AutoModelForCausalLM.from_pretrained(base_model, dtype="auto")
+    own = base.state_dict()
+    unknown = sorted(k for k in full if k not in own)
+    if unknown:
+        raise ValueError(f"{adapter_dir}: saved modules {unknown[:3]} are not weights of {base_model!r}")
+    for k, v in full.items():
+        full[k] = v.to(own[k].dtype)
+    base.load_state_dict(full, strict=False)
+    base.save_pretrained(base_dir)
+    if tokenizer is not None:
+        tokenizer.save_pretrained(base_dir)
+    tmp = weights_path + ".tmp"
+    save_file(lora, tmp, metadata={"format": "pt"})
+    os.replace(tmp, weights_path)
+    config_path = os.path.join(adapter_dir, "adapter_config.json")
+    with open(config_path, encoding="utf-8") as f:
+        config = json.load(f)
+    config.update(modules_to_save=None, base_model_name_or_path=os.path.abspath(base_dir))
+    write_json_atomic(config_path, config, indent=2)
+
+
+def served_base(tuned: str) -> str | None:
+    """The base model a tuned adapter folder must be served on when it is not the model it was trained
+    from (`base/`, written when modules were trained in full), else None."""
+    base = os.path.join(tuned, "base")
+    return base if os.path.isdir(base) else None

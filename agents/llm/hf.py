@@ -14,7 +14,10 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
+import re
 from typing import Sequence
 
 import torch
@@ -33,6 +36,65 @@ def _generator(seed: int | None) -> torch.Generator:
     return gen
 
 
+_HUB_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
+
+
+def check_model_path(model: str, what: str = "model") -> str:
+    """A model (or adapter) folder that exists, or a hub id ("org/name") when there is no such folder;
+    ValueError naming the path otherwise, instead of a hub connection error about a folder that is missing."""
+    if os.path.isdir(model):
+        return model
+    if os.path.exists(model):
+        raise ValueError(f"{what} {model!r} is a file: give the folder that save_pretrained wrote")
+    if what == "adapter" or model.startswith((".", "/", "~")) or not _HUB_ID.match(model):
+        raise ValueError(f"{what} path {model!r} does not exist (no such folder)")
+    if os.environ.get("HF_HUB_OFFLINE") == "1":
+        raise ValueError(f"{what} {model!r}: no such folder here, and HF_HUB_OFFLINE=1 rules out the hub")
+    return model
+
+
+def _model_fingerprint(folder: str) -> tuple:
+    """What makes two local model folders the same model: the config (less its name) and the weights."""
+    with open(os.path.join(folder, "config.json"), encoding="utf-8") as f:
+        config = {k: v for k, v in json.load(f).items() if k not in ("_name_or_path", "transformers_version")}
+    files = sorted(n for n in os.listdir(folder) if n.endswith((".safetensors", ".bin")))
+    sizes = [os.path.getsize(os.path.join(folder, n)) for n in files]
+    if sum(sizes) > 256 << 20:  # large models: names and sizes
+        return json.dumps(config, sort_keys=True), tuple(zip(files, sizes))
+    digest = hashlib.sha256()
+    for n in files:
+        with open(os.path.join(folder, n), "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
+    return json.dumps(config, sort_keys=True), digest.hexdigest()
+
+
+def same_model(a: str, b: str) -> bool:
+    """Whether two model names or folders name one model: the same folder, two copies of it, or (for
+    what is not a local folder here) the same last path part, e.g. Qwen/Qwen3-14B and /models/Qwen3-14B."""
+    if os.path.isdir(a) and os.path.isdir(b):
+        if os.path.realpath(a) == os.path.realpath(b):
+            return True
+        try:
+            return _model_fingerprint(a) == _model_fingerprint(b)
+        except OSError:
+            return False
+    name = lambda p: os.path.basename(os.path.normpath(p)).lower()  # noqa: E731
+    return name(a) == name(b)
+
+
+def check_adapter_base(adapter: str, model: str) -> None:
+    """Refuse a peft adapter trained for another base model, naming both."""
+    check_model_path(adapter, "adapter")
+    path = os.path.join(adapter, "adapter_config.json")
+    if not os.path.exists(path):
+        raise ValueError(f"adapter {adapter!r} has no adapter_config.json: not a peft adapter folder")
+    with open(path, encoding="utf-8") as f:
+        recorded = json.load(f).get("base_model_name_or_path")
+    if recorded and not same_model(recorded, model):
+        raise ValueError(f"adapter {adapter!r} was trained for base model {recorded!r}, not for {model!r}")
+
+
 class HFBackend:
     def __init__(self, model: str, adapter: str | None = None, batch_size: int = 32, device: str = "cpu",
                  dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score"):
@@ -41,6 +103,9 @@ class HFBackend:
         self.allowed_decoding = allowed_decoding
         from transformers import AutoModelForCausalLM, AutoTokenizer
 
+        check_model_path(model)
+        if adapter:
+            check_adapter_base(adapter, model)
         offline = os.environ.get("HF_HUB_OFFLINE") == "1" or os.path.isdir(model)
         try:
             self.tokenizer = AutoTokenizer.from_pretrained(model, local_files_only=offline)
@@ -48,6 +113,9 @@ class HFBackend:
                 model, local_files_only=offline, dtype=getattr(torch, dtype)
             )
         except OSError as e:
+            if not os.path.isdir(model):  # a hub id: say that no folder of that name is here either
+                raise ValueError(f"model {model!r}: no such folder here, and the hub has no such model or "
+                                 f"cannot be reached ({str(e).splitlines()[0]})") from e
             raise BackendError(f"cannot load model {model!r}: {e}") from e
         if adapter:
             from peft import PeftModel

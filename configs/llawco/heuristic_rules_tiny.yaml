@@ -8,5 +8,7 @@ tau: 0.8
 k: 5
 analyst: {kind: rules, max_break_rate: 0.3}  # heuristic teams break a law in ~1 of 3 decisions
 reflect_agents: [0]
-sft: {model: runs/tiny-model, lora: true, rank: 8, alpha: 16, epochs: 1, batch_size: 8, max_length: 1024}
+# The tiny model is untrained: its final norm trains beside the LoRA (a LoRA alone stalls on tied, frozen
+# embeddings) and goes into sft/base, which the LoRA-only adapter is served on.
+sft: {model: runs/tiny-model, lora: true, rank: 8, alpha: 16, modules_to_save: [norm], epochs: 1, batch_size: 8, max_length: 1024}
 eval: {config: ../eval/llawco_tiny.yaml}

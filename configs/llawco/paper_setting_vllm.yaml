@@ -11,7 +11,8 @@ k: 5
 analyst:
   kind: llm
   backend: {type: openai, model: Qwen/Qwen3-14B, base_urls: [http://127.0.0.1:8000/v1], cache: runs/cache/analyst.sqlite}
-sft: {model: /models/Qwen3-14B, lora: true, rank: 16, alpha: 32, epochs: 2, batch_size: 4, max_length: 4096}
+# LoRA preset for 8-14B models (llawco/sft.py PRESETS: rank 16, bf16, checkpointing); effective batch 4.
+sft: {preset: large, model: /models/Qwen3-14B, epochs: 2, batch_size: 2, gradient_accumulation_steps: 2}
 sft_cache: runs/llawco/paper/sft-cache
 register_adapters: true
 eval: {config: ../eval/coela_vllm.yaml, overrides: [agents.0.planner=llawco, agents.1.planner=llawco]}
