@@ -177,7 +177,7 @@ class TransportEnv(gymnasium.Env):
         return obs, deciding
 
     def _info(self, deciding, parse_status=None):
-        m = {k: np.asarray(v).item() for k, v in dynamics.metrics(self.state).items()}
+        m = dynamics.exact_metrics({k: np.asarray(v).item() for k, v in dynamics.metrics(self.state).items()})
         info = {"episode_id": self.current_id, "deciding": [bool(d) for d in deciding], **m}
         if parse_status is not None:
             info["parse_status"] = parse_status
