@@ -132,3 +132,20 @@ def test_ablation_rows_leave_out_unscored_episodes(tmp_path):
     summary = ablate.summarize({"full": rows})
     assert summary["full"]["transport_rate"]["mean"] == 1.0
     assert "| Full | 1 of 3 |" in ablate.markdown(summary, {"full": "Full"}, {"full": asked})
+
+
+def test_atomic_writes_leave_no_temporary_and_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    from jaxworld.files import write_json_atomic, write_text_atomic
+
+    path = tmp_path / "sub" / "page.html"
+    write_text_atomic(str(path), "<p>one</p>")
+    write_text_atomic(str(path), "<p>two</p>")
+    assert path.read_text() == "<p>two</p>" and os.listdir(path.parent) == ["page.html"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # readable as a plain open() makes it
+    write_json_atomic(str(tmp_path / "r.json"), {"a": 0.7})
+    assert (tmp_path / "r.json").read_text() == '{\n "a": 0.7\n}'
