@@ -24,7 +24,7 @@ def _cmd_eval(args) -> int:
 
     cfg = load_config(args.config, args.overrides)
     if args.shard is not None:  # each shard in its own folder: `agents merge` joins them
-        from agents.harness import shard_folder
+        from agents.shards import shard_folder
 
         cfg["output"] = shard_folder(cfg["output"], args.shard)
     check_writable(os.path.join(cfg["output"], "results.json"))
@@ -39,7 +39,7 @@ def _cmd_eval(args) -> int:
 
 
 def _cmd_merge(args) -> int:
-    from agents.harness import merge
+    from agents.shards import merge
 
     check_writable(os.path.join(args.output, "results.json"))
     results = merge(args.folders, args.output)
@@ -53,7 +53,7 @@ def _cmd_merge(args) -> int:
 
 
 def _shard(text: str):
-    from agents.harness import parse_shard
+    from agents.shards import parse_shard
 
     try:
         return parse_shard(text)

@@ -15,10 +15,6 @@ depends only on (seed, episode, agent, decision) and the world is batch invarian
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import sys
-import time
 from typing import Any, Iterator
 
 from agents import results as R
@@ -26,7 +22,9 @@ from agents.config import EvalConfig, build_backends, validate_eval_config
 from agents.decide import Decider
 from agents.llm.base import Sampling
 from agents.planners import make_planner
+from agents.progress import Progress
 from agents.rounds import RoundLoop, compile_world
+from agents.shards import check_shard
 from jaxworld.trace import EpisodeTrace, TraceWriter, read_records
 from jaxworld import episodes, policies
 from jaxworld.policies.population import Population, habit_names
@@ -44,52 +42,6 @@ def population_of(options: dict) -> Population:
     if not isinstance(prevalence, dict):
         raise ValueError(f"population seat: prevalence must be a mapping of habit -> p, got {prevalence!r}")
     return Population.of(seed=options.get("seed", 0), epsilon_rate=options.get("epsilon_rate", 0.2), **prevalence)
-
-
-def rate(x: float) -> str:
-    """A rate as people read it: three significant digits, never rounded down to 0 (0.0123, 4.56, 789.0)."""
-    return f"{x:.1f}" if x >= 100 else f"{x:.3g}"
-
-
-class Progress:
-    """A run's progress: a tqdm bar on a terminal; elsewhere (a log file, a batch job) one plain line every
-    `every` seconds and a last one at the end. Rates are over the whole run so far."""
-
-    def __init__(self, total: int, enabled: bool, stream=None, every: float = 30.0, clock=time.perf_counter):
-        from tqdm import tqdm
-
-        self.stream = stream if stream is not None else sys.stderr
-        self.total, self.every, self.clock = total, every, clock
-        tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.plain = enabled and not tty
-        self.bar = tqdm(total=total, desc="episodes", disable=not tty, unit="ep", mininterval=2.0, file=self.stream)
-        self.t0 = self.last = clock()
-        self.done = self.decisions = self.tokens = 0
-
-    def episode_done(self) -> None:
-        self.done += 1
-        self.bar.update(1)
-
-    def line(self) -> str:
-        elapsed = max(self.clock() - self.t0, 1e-9)
-        eta = f", about {elapsed / self.done * (self.total - self.done):.0f} s left" if 0 < self.done < self.total else ""
-        return (f"episodes {self.done}/{self.total}, {rate(self.decisions / elapsed)} decisions/s, "
-                f"{rate(self.tokens / elapsed)} tokens/s, {elapsed:.0f} s{eta}")
-
-    def update(self, decisions: int, tokens: int) -> None:
-        self.decisions, self.tokens = decisions, tokens
-        if self.plain:
-            if self.clock() - self.last >= self.every:
-                self.last = self.clock()
-                print(self.line(), file=self.stream, flush=True)
-        elif not self.bar.disable:
-            elapsed = max(self.clock() - self.t0, 1e-9)
-            self.bar.set_postfix(decisions_s=rate(decisions / elapsed), tokens_s=rate(tokens / elapsed), refresh=False)
-
-    def close(self) -> None:
-        if self.plain:
-            print(self.line(), file=self.stream, flush=True)
-        self.bar.close()
 
 
 @dataclasses.dataclass
@@ -208,72 +160,3 @@ class Harness:
         records = read_records(self.config["output"], self.config_hash)
         return R.write_results(self.config, self.config_hash, self.team, T.WORLD_VERSION, self.episode_ids(),
                                records)
-
-
-def check_shard(shard) -> tuple[int, int] | None:
-    """A shard (i, n) with 0 <= i < n, or None; ValueError naming the allowed values otherwise."""
-    if shard is None:
-        return None
-    try:
-        i, n = (int(v) for v in shard)
-    except (TypeError, ValueError):
-        raise ValueError(f"shard must be a pair (i, n) of integers, got {shard!r}") from None
-    if n < 1 or not 0 <= i < n:
-        raise ValueError(f"shard {i}/{n}: the shard count n must be >= 1 and the index i in [0, n - 1]")
-    return i, n
-
-
-def parse_shard(text: str) -> tuple[int, int]:
-    """'I/N' -> (I, N): shard I (0-based, as Slurm's SLURM_ARRAY_TASK_ID with --array=0-N-1) of N."""
-    parts = text.split("/")
-    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-        raise ValueError(f"--shard must be I/N with integers 0 <= I < N, e.g. 0/4, got {text!r}")
-    return check_shard((int(parts[0]), int(parts[1])))
-
-
-def shard_folder(output: str, shard: tuple[int, int]) -> str:
-    """Where shard (i, n) of a run writes: its own folder under the run's output."""
-    return os.path.join(output, f"shard-{shard[0]}-of-{shard[1]}")
-
-
-def merge(folders: list[str], out: str) -> dict:
-    """Join the folders of a run's shards (or of any runs of one config) into the results of one run in
-    `out`: every episode's final record copied into one trace file there (a scored record wins over a
-    backend error), and results.json / results.md over the config's whole episode list, as one unsharded
-    run writes them. The config comes from the folders' results.json and must be the same in all."""
-    if not folders:
-        raise ValueError("merge: give at least one run folder")
-    cfgs = []
-    for f in folders:
-        path = os.path.join(f, "results.json")
-        try:
-            with open(path, encoding="utf-8") as fh:
-                cfgs.append(json.load(fh)["config"])
-        except FileNotFoundError:
-            raise ValueError(f"merge: {path} is missing: run `agents eval` (with --shard) there first") from None
-        except (json.JSONDecodeError, KeyError):
-            raise ValueError(f"merge: {path} is not a results file of agents eval") from None
-        if os.path.abspath(f) == os.path.abspath(out):
-            raise ValueError(f"merge: the output {out!r} is one of the folders to merge; choose another")
-    digests = {R.config_hash(c) for c in cfgs}
-    if len(digests) > 1:
-        raise ValueError(f"merge: the folders hold runs of {len(digests)} different configs (hashes "
-                         f"{sorted(digests)}); merge only the shards of one run")
-    digest = digests.pop()
-    cfg = dict(cfgs[0], output=out)
-    records = {}
-    for f in folders:
-        for eid, rec in read_records(f, digest).items():
-            old = records.get(eid)
-            if old is None or old.status == "backend_error":
-                records[eid] = rec
-    os.makedirs(out, exist_ok=True)
-    done = read_records(out, digest)  # (refuses an output folder of another config)
-    new = [records[e] for e in sorted(records) if e not in done or done[e].to_json() != records[e].to_json()]
-    if new:
-        with TraceWriter(out) as writer:
-            for rec in new:
-                writer.write(rec)
-    ids = episodes.split_ids(cfg["split"], cfg["episodes"], cfg["start"])
-    team = [s["planner"] for s in cfg["agents"]]
-    return R.write_results(cfg, digest, team, T.WORLD_VERSION, ids, read_records(out, digest))

@@ -7,7 +7,8 @@ import pytest
 import yaml
 
 from agents import cli
-from agents.harness import Harness, merge, parse_shard, shard_folder
+from agents.harness import Harness
+from agents.shards import merge, parse_shard, shard_folder
 from agents.llm.scripted import ScriptedBackend
 from jaxworld.trace import read_records
 from test_harness import config, smart
@@ -93,7 +94,7 @@ def test_eval_shard_flag_writes_the_shard_into_its_own_folder(tmp_path, capsys):
 def test_progress_prints_plain_lines_with_true_rates_when_not_on_a_terminal():
     import io
 
-    from agents.harness import Progress, rate
+    from agents.progress import Progress, rate
 
     now = [0.0]
     out = io.StringIO()
