@@ -7,6 +7,8 @@ import hashlib
 import json
 import os
 import random
+import sys
+import time
 import warnings
 from typing import Callable
 
@@ -46,15 +48,20 @@ def stage_key(inputs: list[str], settings: dict) -> str:
 
 
 def cached_stage(out: str, inputs: list[str], settings: dict, build: Callable[[], None]) -> bool:
-    """Run `build` unless `out` exists with the same inputs and settings. Returns True when it ran."""
+    """Run `build` unless `out` exists with the same inputs and settings. Returns True when it ran.
+    Prints the stage's time (or that it was skipped) on stderr, as `[reasons.jsonl: 1.2 s]`."""
     key = stage_key(inputs, settings)
     meta = out.rstrip("/") + ".meta.json"
+    name = os.path.basename(out.rstrip("/"))
     if os.path.exists(out) and os.path.exists(meta):
         with open(meta) as f:
             if json.load(f).get("key") == key:
+                print(f"[{name}: skipped, inputs and settings unchanged]", file=sys.stderr)
                 return False
+    t0 = time.perf_counter()
     build()
     write_text_atomic(meta, json.dumps({"key": key, "settings": settings}, default=str))
+    print(f"[{name}: {time.perf_counter() - t0:.1f} s]", file=sys.stderr)
     return True
 
 

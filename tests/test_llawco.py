@@ -405,7 +405,7 @@ def test_tuned_adapters_are_registered_with_served_models(tmp_path):
     assert eval_config({**cfg, "sft": None}, None, None)["backends"]["v"]["model"] == "Base/Model"
 
 
-def test_cached_stages_ignore_run_metadata_of_a_trace_folder(tmp_path):
+def test_cached_stages_ignore_run_metadata_of_a_trace_folder(tmp_path, capsys):
     """Regression: every resumed collection rewrites results.json (git revision, versions); that must not
     invalidate the stages that read the traces (it once retrained a backbone). New episodes must."""
     traces = tmp_path / "traces"
@@ -425,6 +425,9 @@ def test_cached_stages_ignore_run_metadata_of_a_trace_folder(tmp_path):
     assert not stages.cached_stage(out, [str(traces)], {"k": 5}, build)
     (traces / "traces-00001.jsonl").write_text('{"episode_id": "b"}\n')
     assert stages.cached_stage(out, [str(traces)], {"k": 5}, build) and len(built) == 2
+    err = capsys.readouterr().err.splitlines()  # each stage says its time, or that it was skipped
+    assert err[1] == "[artifact.jsonl: skipped, inputs and settings unchanged]"
+    assert err[0].startswith("[artifact.jsonl: ") and err[0].endswith(" s]") and err[2].endswith(" s]")
 
 
 def test_reflect_with_nothing_retained_is_a_clear_error(tmp_path, traces):
