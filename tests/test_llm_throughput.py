@@ -1,0 +1,23 @@
+"""benchmarks/llm_throughput.py runs its tiny shape on the CPU: decisions/s, tokens/s, the projection."""
+
+import importlib.util
+import json
+import pathlib
+
+SCRIPT = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "llm_throughput.py"
+
+
+def test_llm_throughput_tiny_shape_writes_its_table_and_json(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("llm_throughput", SCRIPT)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "r.json"
+    result = bench.main(["--shape", "tiny", "--batches", "1,4", "--max-tokens", "4", "--repeats", "1",
+                         "--vllm", "off", "--decisions-per-episode", "100", "--json", str(out)])
+    saved = json.loads(out.read_text())
+    assert saved == json.loads(json.dumps(result))
+    assert [(r["backend"], r["batch"]) for r in saved["rows"]] == [("hf", 1), ("hf", 4)]
+    assert all(r["decisions_per_s"] > 0 and 0 < r["new_tokens"] <= 4 and r["prompt_tokens"] > 100 for r in saved["rows"])
+    best = max(r["decisions_per_s"] for r in saved["rows"])
+    assert abs(saved["projected_1000_episodes_s"] - 1000 * 100 / best) < 1e-6
+    assert "| hf | 4 |" in capsys.readouterr().out
