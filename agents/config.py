@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 import pydantic
 
+from agents.llm.cache import CachedBackend
+from agents.llm.scripted import ScriptedBackend
 from agents.planners import planner_names
 from jaxworld import episodes, policies
 from jaxworld.config import ConfigError, ConfigPath, Section, load, validate, world_params
@@ -120,17 +122,14 @@ def _construct(cls, name: str, spec: dict):
 
 
 def build_backends(specs: dict) -> dict:
-    """Backend objects from config: scripted (a 'module:function'), hf (a local model folder), openai."""
-    from agents.llm.cache import CachedBackend
-
+    """Backend objects from config: scripted (a 'module:function'), hf (a local model folder), openai.
+    (hf and openai are imported when asked for: torch and the openai client are heavy.)"""
     out = {}
     for name, spec in specs.items():
         spec = dict(spec)
         kind = spec.pop("type")
         cache = spec.pop("cache", None)
         if kind == "scripted":
-            from agents.llm.scripted import ScriptedBackend
-
             module, _, fn = spec.pop("function", "agents.llm.scripted:first_option").partition(":")
             backend = ScriptedBackend(getattr(importlib.import_module(module), fn), name=name)
         elif kind == "hf":
