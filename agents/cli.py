@@ -31,11 +31,7 @@ def _cmd_eval(args) -> int:
     results = Harness(cfg, shard=args.shard).run(progress=not args.quiet)
     print(results["table"])
     print(f"statuses: {results['statuses']}  ->  {cfg['output']}/results.json")
-    if results["scored"] < results["asked"] and not args.allow_partial:
-        print(f"agents eval: {results['asked'] - results['scored']} of {results['asked']} episodes are unscored "
-              f"(exit {EXIT_PARTIAL}; run again to finish them, or pass --allow-partial)", file=sys.stderr)
-        return EXIT_PARTIAL
-    return 0
+    return _exit_code(results, args, "eval", "run again to finish them")
 
 
 def _cmd_merge(args) -> int:
@@ -45,9 +41,14 @@ def _cmd_merge(args) -> int:
     results = merge(args.folders, args.output)
     print(results["table"])
     print(f"merged {len(args.folders)} folders: statuses {results['statuses']}  ->  {args.output}/results.json")
+    return _exit_code(results, args, "merge", "finish the shards that miss them")
+
+
+def _exit_code(results: dict, args, command: str, remedy: str) -> int:
+    """0, or EXIT_PARTIAL (with a line saying why) when episodes are unscored and no --allow-partial."""
     if results["scored"] < results["asked"] and not args.allow_partial:
-        print(f"agents merge: {results['asked'] - results['scored']} of {results['asked']} episodes are unscored "
-              f"(exit {EXIT_PARTIAL}; finish the shards that miss them, or pass --allow-partial)", file=sys.stderr)
+        print(f"agents {command}: {results['asked'] - results['scored']} of {results['asked']} episodes are "
+              f"unscored (exit {EXIT_PARTIAL}; {remedy}, or pass --allow-partial)", file=sys.stderr)
         return EXIT_PARTIAL
     return 0
 

@@ -82,7 +82,6 @@ class Lane:
 class RoundStats:
     decisions: int = 0
     tokens: int = 0
-    finished: int = 0
 
 
 class RoundLoop:

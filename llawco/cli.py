@@ -32,12 +32,12 @@ COMMANDS = {
 
 
 def _run(args) -> int:
+    from llawco.ablate import ablate_config, check_outputs
+    from llawco.ablate import run as ablate
     from llawco.pipeline import load_pipeline_config, run
 
     cfg = load_pipeline_config(args.config, args.overrides)
     if args.command == "ablate":
-        from llawco.ablate import ablate_config, check_outputs, run as ablate
-
         check_outputs(cfg)  # a bad ablate section or output path fails before hours of work
         _timed("full chain", lambda: run(cfg))  # cached: skipped when done
         results = _timed("ablations", lambda: ablate(cfg))
@@ -47,8 +47,6 @@ def _run(args) -> int:
     stages = None if args.command == "run" else (args.command,)
     report = _timed(args.command, lambda: run(cfg, stages))
     if args.command == "run" and cfg.get("ablate"):
-        from llawco.ablate import run as ablate
-
         report["ablate"] = _timed("ablations", lambda: ablate(cfg))["table"]
     for stage, what in report.items():
         print(f"{stage}: {what if isinstance(what, str) else json.dumps(what)}")
