@@ -13,7 +13,7 @@ from jaxworld import types as T
 from jaxworld.policies import Policy, get_policy, team_policy, with_oracle_seats
 
 # Frames per decision round of run_episode. Under vmap a round lasts as long as its slowest episode, so a
-# bound keeps one long skill from holding the batch; results do not depend on it (24-32 ran fastest).
+# bound keeps one long skill from holding the batch; results do not depend on it (BENCHMARKS.md, world throughput, on the round length).
 ROUND_FRAMES = 32
 
 
