@@ -10,7 +10,6 @@ Prints tables and writes JSON.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import re
@@ -96,9 +95,10 @@ def main() -> None:
     print(f"| {g['batch']} | {g['max_tokens']} | {g['batched_s']:.2f} | {g['one_by_one_s']:.2f} | "
           f"{g['speedup']:.1f}x | {g['same_outputs']} |")
     os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump({"machine": platform.machine(), "cpus": os.cpu_count(), "date": time.strftime("%Y-%m-%d"),
-                   "harness": rates, "hf": g}, f, indent=1)
+    from jaxworld.files import write_json_atomic
+
+    write_json_atomic(args.json, {"machine": platform.machine(), "cpus": os.cpu_count(),
+                                  "date": time.strftime("%Y-%m-%d"), "harness": rates, "hf": g})
     print(f"wrote {args.json}")
 
 

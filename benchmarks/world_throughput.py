@@ -73,9 +73,10 @@ def main() -> None:
         print(f"| {r['agents']} | {r['devices']} | {r['batch']} | {r['frames_per_s']:,.0f} | "
               f"{r['episodes_per_s']:.1f} | {r['first_call_s']:.1f} | {r['transport_rate']:.3f} |")
     os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump({"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                   "date": time.strftime("%Y-%m-%d"), "rows": rows}, f, indent=1)
+    from jaxworld.files import write_json_atomic
+
+    write_json_atomic(args.json, {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                                  "date": time.strftime("%Y-%m-%d"), "rows": rows})
     print(f"wrote {args.json}")
 
 

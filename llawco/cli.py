@@ -16,6 +16,7 @@ import time
 
 from jaxworld.cli import add_common_flags, run_parsed
 
+EXIT_PARTIAL = 3  # as `agents eval`: some episodes ended outside the agents' play and are not scored
 STAGES = ("collect", "backbone", "analyze", "laws", "select", "reflect", "sft", "eval")
 COMMANDS = {
     "run": "the whole chain (then the ablations when the config has an ablate section)",
@@ -48,8 +49,13 @@ def _run(args) -> int:
     report = _timed(args.command, lambda: run(cfg, stages))
     if args.command == "run" and cfg.get("ablate"):
         report["ablate"] = _timed("ablations", lambda: ablate(cfg))["table"]
+    unscored = report.pop("unscored", 0)
     for stage, what in report.items():
         print(f"{stage}: {what if isinstance(what, str) else json.dumps(what)}")
+    if unscored and not args.allow_partial:
+        print(f"llawco {args.command}: {unscored} evaluation episodes are unscored (exit {EXIT_PARTIAL}; run "
+              f"again to finish them, or pass --allow-partial)", file=sys.stderr)
+        return EXIT_PARTIAL
     return 0
 
 
@@ -68,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("command", choices=tuple(COMMANDS), help="what to run (see below)")
     p.add_argument("--config", required=True, help="a pipeline config (configs/llawco/*.yaml)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted config overrides, e.g. k=3")
+    p.add_argument("--allow-partial", action="store_true",
+                   help=f"exit 0 even when evaluation episodes are unscored (else exit {EXIT_PARTIAL})")
     p.set_defaults(func=_run)
     return p
 

@@ -244,6 +244,7 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     if "eval" in wanted and cfg["eval"]:
         results = evaluate(cfg, model, tuned, backends)
         report["eval"] = results["table"]
+        report["unscored"] = results["asked"] - results["scored"]
     return report
 
 

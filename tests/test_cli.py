@@ -115,3 +115,16 @@ def episode_ids(n):
     from jaxworld import episodes
 
     return episodes.split_ids("tdw24-test", n)
+
+
+def test_llawco_exits_3_when_evaluation_episodes_are_unscored(monkeypatch, capsys):
+    """As `agents eval`: a run whose evaluation left episodes unscored (backend errors) does not exit 0."""
+    import llawco.pipeline
+    from llawco.cli import main
+
+    monkeypatch.setattr(llawco.pipeline, "run", lambda cfg, stages=None: {"eval": "table", "unscored": 2})
+    assert main(["eval", "--config", CPU_DEMO]) == 3
+    assert "2 evaluation episodes are unscored (exit 3" in capsys.readouterr().err
+    assert main(["eval", "--config", CPU_DEMO, "--allow-partial"]) == 0
+    monkeypatch.setattr(llawco.pipeline, "run", lambda cfg, stages=None: {"eval": "table", "unscored": 0})
+    assert main(["eval", "--config", CPU_DEMO]) == 0
