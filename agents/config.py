@@ -19,7 +19,6 @@ from jaxworld import episodes, policies
 from jaxworld.config import ConfigError, ConfigPath, Section, load, validate, world_params
 from jaxworld.text.render import STYLES
 
-BACKEND_TYPES = ("scripted", "hf", "openai")
 
 
 class SeatConfig(Section):
@@ -86,6 +85,8 @@ class EvalConfig(Section):
     @pydantic.field_validator("world")
     @classmethod
     def _world(cls, v: dict) -> dict:
+        if "omniscient" in v:
+            raise ValueError("omniscient: the oracle's seats see everything (planner: oracle); it is not set by hand")
         world_params(v)  # raises naming the field
         return v
 

@@ -117,6 +117,7 @@ class Decider:
     # -- JAX seats
     def record_jax(self, host: HostBatch, pairs: list[tuple[int, int]], jax_act, traces, truth: RoundTruth) -> None:
         """Trace the decisions of JAX seats, so that every agent's history is complete."""
+        host.prefetch({e for e, _ in pairs})  # all rows at once (one by one costs far more)
         for e, a in pairs:
             tr = traces[e]
             tr.close_previous(a, OUTCOME_NAMES[truth.outcome[e][a]])
@@ -253,7 +254,7 @@ class Decider:
         if not ep.record(a)[MSG_COUNT]:
             return ()
         seen = tr.heard[a]
-        new = [(n, s, f, text) for n, s, f, text in received_messages(ep, a, self.params) if n not in seen]
+        new = received_messages(ep, a, self.params, seen)
         seen.update(n for n, _, _, _ in new)
         return tuple(Message(s, f, text) for _, s, f, text in new)
 

@@ -25,23 +25,31 @@ from agents.planners import make_planner
 from agents.progress import Progress
 from agents.rounds import RoundLoop, compile_world
 from agents.shards import check_shard
-from jaxworld.trace import EpisodeTrace, TraceWriter, read_records
+from jaxworld.trace import UNSCORED, EpisodeTrace, TraceWriter, read_records
 from jaxworld import episodes, policies
-from jaxworld.policies.population import Population, habit_names
+from jaxworld.config import world_params
+from jaxworld.policies.population import Population, team_habits
 from jaxworld import types as T
 
 
-def population_of(options: dict) -> Population:
-    """A population seat's Population from its options: prevalence (habit -> p), seed, epsilon_rate."""
+def jax_entry(seat: "Seat"):
+    """A JAX seat's entry of the team policy: its name, or a population seat's Population built from its
+    options (prevalence: habit -> p, seed, epsilon_rate). Other JAX seats take no options."""
+    options = seat.options
+    if seat.planner != "population":
+        if options:
+            raise ValueError(f"seat {seat.planner!r} takes no options, got {sorted(options)}")
+        return seat.planner
     unknown = sorted(set(options) - {"prevalence", "seed", "epsilon_rate"})
     if unknown:
         raise ValueError(f"population seat: unknown option(s) {unknown}; allowed: prevalence, seed, epsilon_rate")
+    common = {"seed": options.get("seed", 0), "epsilon_rate": options.get("epsilon_rate", 0.2)}
     if "prevalence" not in options:
-        return Population(seed=options.get("seed", 0), epsilon_rate=options.get("epsilon_rate", 0.2))
+        return Population(**common)
     prevalence = options["prevalence"]
     if not isinstance(prevalence, dict):
         raise ValueError(f"population seat: prevalence must be a mapping of habit -> p, got {prevalence!r}")
-    return Population.of(seed=options.get("seed", 0), epsilon_rate=options.get("epsilon_rate", 0.2), **prevalence)
+    return Population.of(**common, **prevalence)
 
 
 @dataclasses.dataclass
@@ -69,8 +77,7 @@ class Harness:
         self.config = cfg = validate_eval_config(config)
         self.config_hash = R.config_hash(cfg)
         self.seats = [Seat(s["planner"], s.get("backend"), dict(s.get("options") or {})) for s in cfg["agents"]]
-        self.params = policies.with_oracle_seats(T.Params().replace(**cfg["world"]),
-                                                 tuple(s.planner for s in self.seats))
+        self.params = policies.with_oracle_seats(world_params(cfg["world"]), tuple(s.planner for s in self.seats))
         self.backends = backends if backends is not None else build_backends(cfg["backends"])
         for s in self.seats:
             if not s.is_jax and s.backend not in self.backends:
@@ -81,10 +88,12 @@ class Harness:
                          for i, s in enumerate(self.seats) if not s.is_jax}
         self.team = [s.planner for s in self.seats]
         A = self.params.num_agents
-        # Every agent gets an entry of the JAX team policy; LLM seats' entries are never used.
-        self.population = next((population_of(s.options) for s in self.seats if s.planner == "population"), None)
-        entry = lambda s: (self.population if s.planner == "population" else s.planner) if s.is_jax else "heuristic"  # noqa: E731
-        jax_team = tuple(entry(self.seats[self.seat_of(i)]) for i in range(A))
+        # Each JAX seat's team entry (a population seat's own Population); an LLM seat's place in the JAX team
+        # policy is never used, so it repeats a JAX seat's entry (computed once).
+        self.entries = [jax_entry(s) if s.is_jax else s.planner for s in self.seats]
+        filler = next((e for e, s in zip(self.entries, self.seats) if s.is_jax), "heuristic")
+        jax_team = tuple(self.entries[self.seat_of(i)] if self.seats[self.seat_of(i)].is_jax else filler
+                         for i in range(A))
         self.world = compile_world(self.params, jax_team, cfg["round_frames"])
         self.decider = Decider(self.planners, self.team, self.seat_of, self._ask, self.params, cfg["style"],
                                cfg["seed"], cfg["reask"], cfg["default_action"], cfg["trace_prompts"],
@@ -97,12 +106,10 @@ class Harness:
         return Sampling(**{**self.config["sampling"], **(over or {})})
 
     def _habits(self, episode_id: str) -> list[list[str]] | None:
-        """Per agent, the habits a population seat drew in this episode (None without one)."""
-        if self.population is None:
+        """Per agent, the habits its population seat drew in this episode (None without such a seat)."""
+        if not any(isinstance(e, Population) for e in self.entries):
             return None
-        drawn = habit_names(self.population.draw(episodes.specs([episode_id]), self.params)[0])
-        return [drawn[a] if self.seats[self.seat_of(a)].planner == "population" else []
-                for a in range(self.params.num_agents)]
+        return team_habits(tuple(self.entries), episodes.specs([episode_id]), self.params)[0]
 
     def seat_of(self, agent: int) -> int:
         return agent % len(self.seats)
@@ -123,7 +130,7 @@ class Harness:
     def todo(self) -> list[str]:
         """The episodes still to play: without a final record, or ended by a backend error."""
         done = read_records(self.config["output"], self.config_hash)
-        return [e for e in self.episode_ids() if e not in done or done[e].status == "backend_error"]
+        return [e for e in self.episode_ids() if e not in done or not done[e].scored]
 
     def run(self, progress: bool = True) -> dict:
         """Play the missing episodes, then write and return the results of the whole split."""
@@ -142,7 +149,7 @@ class Harness:
         def finish(trace: EpisodeTrace, metrics: dict, status: str) -> None:
             writer.write(trace.finish(status, metrics, self.config_hash, T.WORLD_VERSION, self._world_params,
                                       self.team, self._habits(trace.episode_id)))
-            if status != "backend_error":
+            if status not in UNSCORED:
                 bar.episode_done()
 
         loop = RoundLoop(self.world, self.decider, {i for i, s in enumerate(self.seats) if s.is_jax},

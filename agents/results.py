@@ -49,7 +49,6 @@ def package_versions() -> dict[str, str]:
     return out
 
 
-UNSCORED = ("backend_error",)  # statuses that end an episode for a reason outside the agents' play
 
 
 def write_results(cfg: dict, digest: str, team: list[str], world_version: int, ids: list[str],
@@ -61,8 +60,8 @@ def write_results(cfg: dict, digest: str, team: list[str], world_version: int, i
     (a backend error) or has no record yet is listed under "unscored" and counted in "asked" only, so a run
     whose server was down reports "scored 0 of N", never a score of 0."""
     rows = [records[e] for e in ids if e in records]
-    scored = [r for r in rows if r.status not in UNSCORED]
-    unscored = [e for e in ids if e not in records or records[e].status in UNSCORED]
+    scored = [r for r in rows if r.scored]
+    unscored = [e for e in ids if e not in records or not records[e].scored]
     present = [r.episode_id for r in scored]
     keys = [k for k, _, _ in HARNESS_COLUMNS]
     metrics = {k: np.array([r.metrics.get(k, 0) for r in scored], float) for k in keys}
@@ -74,7 +73,7 @@ def write_results(cfg: dict, digest: str, team: list[str], world_version: int, i
         "asked": len(ids), "scored": len(scored), "unscored": unscored,
         "statuses": {s: sum(r.status == s for r in rows) for s in STATUSES},
         "summary": summary,
-        "episodes": [{"episode_id": r.episode_id, "status": r.status, "scored": r.status not in UNSCORED,
+        "episodes": [{"episode_id": r.episode_id, "status": r.status, "scored": r.scored,
                       **r.metrics} for r in rows],
     }
     out = cfg["output"]

@@ -49,10 +49,9 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from urllib.parse import unquote, urlsplit
 
-from agents.llm.base import Request, Response, Sampling
+from agents.llm.base import MAX_TEMPERATURE, MAX_TOKENS, Request, Response, Sampling
 
 MAX_BODY = 8 * 1024 * 1024  # bytes
-MAX_TOKENS = 8192  # Sampling's own bound
 DEFAULT_MAX_TOKENS = 64
 MAX_N = 16
 MAX_PROMPTS = 64  # a list `prompt` of /v1/completions
@@ -290,7 +289,7 @@ def parse_request(body, chat: bool, names: tuple[str, ...], render=None) -> Job:
         if include_usage is not None and not isinstance(include_usage, bool):
             raise _bad("stream_options.include_usage", f"must be a boolean, got {_json_type(include_usage)}",
                        "invalid_type")
-    temperature = _number(body, "temperature", 0.7, 0.0, 5.0)
+    temperature = _number(body, "temperature", 0.7, 0.0, MAX_TEMPERATURE)
     top_p = _number(body, "top_p", 1.0, 0.0, 1.0, lo_open=True)
     tokens_key = "max_completion_tokens" if chat and body.get("max_completion_tokens") is not None else "max_tokens"
     max_tokens = _integer(body, tokens_key, DEFAULT_MAX_TOKENS, 1, MAX_TOKENS)

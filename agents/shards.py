@@ -67,7 +67,7 @@ def merge(folders: list[str], out: str) -> dict:
     for f in folders:
         for eid, rec in read_records(f, digest).items():
             old = records.get(eid)
-            if old is None or old.status == "backend_error":
+            if old is None or not old.scored:
                 records[eid] = rec
     os.makedirs(out, exist_ok=True)
     done = read_records(out, digest)  # (refuses an output folder of another config)

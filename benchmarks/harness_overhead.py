@@ -94,7 +94,6 @@ def main() -> None:
     print("| hf batch | new tokens | batched (s) | one by one (s) | speedup | same outputs |\n|---|---|---|---|---|---|")
     print(f"| {g['batch']} | {g['max_tokens']} | {g['batched_s']:.2f} | {g['one_by_one_s']:.2f} | "
           f"{g['speedup']:.1f}x | {g['same_outputs']} |")
-    os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
     from jaxworld.files import write_json_atomic
 
     write_json_atomic(args.json, {"machine": platform.machine(), "cpus": os.cpu_count(),

@@ -79,7 +79,7 @@ def world_requests(n: int, max_tokens: int, style: str = "full"):
     state = jax.jit(jax.vmap(lambda s: dynamics.reset(s, params)))(episodes.specs(ids))
     _, prompts = render_round(state, params, style=style)
     planner = make_planner("react", sampling=Sampling(temperature=0.0, max_tokens=max_tokens))
-    return [planner.action_request(Decision(ids[0], p.agent, 0, p.text, i))
+    return [planner.action_request(Decision(ids[p.episode], p.agent, 0, p.text, i))
             for i, p in ((i, prompts[i % len(prompts)]) for i in range(n))]
 
 

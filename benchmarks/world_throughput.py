@@ -72,7 +72,6 @@ def main() -> None:
     for r in rows:
         print(f"| {r['agents']} | {r['devices']} | {r['batch']} | {r['frames_per_s']:,.0f} | "
               f"{r['episodes_per_s']:.1f} | {r['first_call_s']:.1f} | {r['transport_rate']:.3f} |")
-    os.makedirs(os.path.dirname(args.json) or ".", exist_ok=True)
     from jaxworld.files import write_json_atomic
 
     write_json_atomic(args.json, {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),

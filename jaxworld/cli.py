@@ -57,7 +57,9 @@ def _cmd_eval(args) -> int:
 
     params = parse_overrides(args.overrides)
     names = tuple(a.strip() for a in args.agents.split(",") if a.strip())
-    population = _population(args)
+    population = _population(args) if "population" in names else None
+    if population is None and (args.habit or args.population_seed):
+        raise ValueError("--habit and --population-seed are options of `--agents population`")
     agents = tuple(population if n == "population" else n for n in names)
     for name in agents:
         policies.get_policy(name)
@@ -70,11 +72,10 @@ def _cmd_eval(args) -> int:
     summary = report.summarize(ids, metrics)
     label = "+".join(names)
     habits = None
-    if "population" in names:  # what each agent drew, recorded with its episode
-        from jaxworld.policies.population import habit_names
+    if population is not None:  # what each agent drew, recorded with its episode
+        from jaxworld.policies.population import team_habits
 
-        drawn = population.draw(episodes.specs(ids), params)
-        habits = [habit_names(f) for f in drawn]
+        habits = team_habits(agents, episodes.specs(ids), params)
     print(f"{len(ids)} episodes of {args.split!r}, agents {label}, {seconds:.1f} s (compile included)")
     print(report.markdown_table({label: summary}))
     if args.json:
@@ -91,7 +92,7 @@ def _cmd_eval(args) -> int:
                 for i, eid in enumerate(ids)
             ],
         }
-        if population is not None and "population" in names:
+        if population is not None:
             payload["population"] = {"prevalence": dict(population.prevalence), "seed": population.seed,
                                      "epsilon_rate": population.epsilon_rate}
         write_json_atomic(args.json, payload)

@@ -27,7 +27,8 @@ class ConfigError(ValueError):
     """A config that cannot be used; its message is one line naming the file, the field and what is allowed."""
 
 
-def _resolve(value: str | None, info: pydantic.ValidationInfo) -> str | None:
+def resolve_path(value: str | None, info: pydantic.ValidationInfo) -> str | None:
+    """A relative path made relative to the config file being validated (the validation context's base)."""
     base = (info.context or {}).get("base")
     if value is None or base is None or os.path.isabs(value):
         return value
@@ -35,7 +36,7 @@ def _resolve(value: str | None, info: pydantic.ValidationInfo) -> str | None:
 
 
 # A path to another config-like input (a config, a law file, a prompt folder): relative to the config file.
-ConfigPath = Annotated[str, pydantic.AfterValidator(_resolve)]
+ConfigPath = Annotated[str, pydantic.AfterValidator(resolve_path)]
 
 
 class Section(pydantic.BaseModel):

@@ -15,7 +15,7 @@ def write_text_atomic(path: str, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())  # as open() would make it (mkstemp makes files private)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # as open() would make it (mkstemp makes files private)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -23,10 +23,13 @@ def write_text_atomic(path: str, text: str) -> None:
         raise
 
 
-def _umask() -> int:
-    mask = os.umask(0)
+def _read_umask() -> int:
+    mask = os.umask(0)  # (read once, at import: setting it briefly is not safe beside other threads)
     os.umask(mask)
     return mask
+
+
+_UMASK = _read_umask()
 
 
 def write_json_atomic(path: str, payload, indent: int | None = 1) -> None:

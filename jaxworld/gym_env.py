@@ -67,7 +67,7 @@ class UnicodeText(spaces.Text):
 
 def _clean(text: str) -> str:
     """The text as an observation: control characters other than newline and tab become '?'."""
-    if text.isprintable():
+    if text.replace("\n", "").replace("\t", "").isprintable():  # the common case: nothing to replace
         return text[:MAX_TEXT]
     return "".join(ch if _allowed(ch) else "?" for ch in text)[:MAX_TEXT]
 
@@ -320,9 +320,8 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
 
     def _info(self) -> dict:
         """Each episode's id and metrics, as arrays over the batch (rates exact from the integer counts)."""
-        m = {k: np.asarray(v) for k, v in jax.device_get(self._fns["metrics_batch"](self.state)).items()}
-        m["transport_rate"] = m["delivered"].astype(np.float64) / T.NUM_TARGETS
-        m["success"] = m["delivered"] >= T.NUM_TARGETS
+        m = dynamics.exact_metrics({k: np.asarray(v) for k, v in
+                                    jax.device_get(self._fns["metrics_batch"](self.state)).items()})
         return {"episode_id": list(self.ids), **m}
 
     def step(self, actions):

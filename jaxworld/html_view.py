@@ -79,7 +79,7 @@ class Replay:
 
 def _command(skill: str, arg0: int, arg1: int, text: str) -> Command:
     # A traced skill that is no skill ("invalid", "none") replays as code 0, which the world fails as invalid.
-    return Command(SKILL_CODES.get(skill, 0) if skill != "none" else 0, arg0, arg1, text)
+    return Command(SKILL_CODES.get(skill, 0), arg0, arg1, text)
 
 
 def replay(rec: EpisodeRecord) -> Replay:
@@ -99,7 +99,7 @@ def replay(rec: EpisodeRecord) -> Replay:
     state = reset(spec)
     while True:
         host = jax.device_get(state)
-        deciding = np.flatnonzero((host.skill == 0) & (host.busy == 0) & ~host.done)
+        deciding = np.flatnonzero(dynamics.needs_decision(host))
         if bool(host.done) or not len(deciding) or not any(queues[a] for a in deciding):
             break
         commands = {}
@@ -253,13 +253,18 @@ def write_episode(run_dir: str, episode_id: str, out: str) -> str:
     """Write the page of one episode of a trace folder; returns its path."""
     from jaxworld.files import write_text_atomic
 
+    write_text_atomic(out, episode_page(replay(find_record(run_dir, episode_id))))
+    return out
+
+
+def find_record(run_dir: str, episode_id: str) -> EpisodeRecord:
+    """The scored record of one episode of a trace folder (ValueError naming some that are there)."""
     recs = {r.episode_id: r for r in load_records(run_dir)}
     if episode_id not in recs:
         some = ", ".join(sorted(recs)[:5])
         raise ValueError(f"episode {episode_id!r} is not in the traces of {run_dir!r}; it has {len(recs)} "
                          f"episodes, e.g. {some}")
-    write_text_atomic(out, episode_page(replay(recs[episode_id])))
-    return out
+    return recs[episode_id]
 
 
 def write_run(run_dir: str, out: str, log: Callable[[str], None] = lambda s: None) -> tuple[str, int, int]:

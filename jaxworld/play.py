@@ -34,12 +34,12 @@ HELP_TEXT = """commands:
 
 
 def _metrics(state) -> dict:
-    return {k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()}
+    return dynamics.exact_metrics({k: np.asarray(v).item() for k, v in dynamics.metrics(state).items()})
 
 
 def metrics_line(m: dict) -> str:
     return (f"frame {m['frames']}: delivered {m['delivered']}/{T.NUM_TARGETS} (transport rate "
-            f"{m['delivered'] / T.NUM_TARGETS:.2f}), decisions {m['decisions']}, messages {m['messages']}, "
+            f"{m['transport_rate']:.2f}), decisions {m['decisions']}, messages {m['messages']}, "
             f"invalid actions {m['invalid_actions']}")
 
 

@@ -23,6 +23,7 @@ from typing import Iterator, NamedTuple
 
 SCHEMA = 2
 STATUSES = ("completed", "frame_limit", "aborted", "backend_error")
+UNSCORED = ("backend_error",)  # statuses that end an episode for a reason outside the agents' play
 
 
 class Command(NamedTuple):
@@ -40,9 +41,6 @@ class Command(NamedTuple):
     @classmethod
     def from_json(cls, d: dict) -> "Command":
         return cls(d["skill"], d.get("arg0", 0), d.get("arg1", 0), d.get("text", ""))
-
-    def key(self) -> tuple:
-        return self.skill, self.arg0, self.arg1, self.text
 
 
 class Choice(NamedTuple):
@@ -142,6 +140,11 @@ class EpisodeRecord:
     decisions: list[DecisionRecord]
     error: str | None = None
     habits: list[list[str]] | None = None  # per agent, the habits a population seat drew (None: no such seat)
+
+    @property
+    def scored(self) -> bool:
+        """Whether the agents played the episode to its end (else it runs again and is not scored)."""
+        return self.status not in UNSCORED
 
     def agents(self) -> list[int]:
         """The agents that decided at least once, in order."""
@@ -253,7 +256,7 @@ def read_records(folder: str, config_hash: str | None = None, scored_only: bool 
                              f"{config_hash}); use a new output folder")
         out[rec.episode_id] = rec
     if scored_only:
-        out = {k: r for k, r in out.items() if r.status != "backend_error"}
+        out = {k: r for k, r in out.items() if r.scored}
     return out
 
 

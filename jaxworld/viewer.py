@@ -12,7 +12,7 @@ import jax
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from jaxworld import dynamics, episodes, policies
+from jaxworld import dynamics, episodes, html_view, policies
 from jaxworld import types as T
 from jaxworld.messages import decode
 
@@ -207,13 +207,7 @@ def record(episode_id: str, agents: tuple[str, ...] = ("heuristic",), params: T.
 def record_trace(run_dir: str, episode_id: str) -> tuple[list, T.Params]:
     """States of one traced episode (any seats, LLM ones too), one at each decision and the last one, and
     the world params of its run: replayed from the trace (jaxworld.html_view.replay)."""
-    from jaxworld import html_view
-    from jaxworld.trace import load_records
-
-    recs = {r.episode_id: r for r in load_records(run_dir)}
-    if episode_id not in recs:
-        raise ValueError(f"episode {episode_id!r} is not in the traces of {run_dir!r} ({len(recs)} episodes)")
-    rp = html_view.replay(recs[episode_id])
+    rp = html_view.replay(html_view.find_record(run_dir, episode_id))
     return rp.states, rp.params
 
 

@@ -27,6 +27,7 @@ from agents.config import build_backends
 from agents.llm.base import Sampling
 from jaxworld.files import check_writable, write_text_atomic
 from jaxworld.report import mean_ci
+from jaxworld.trace import UNSCORED
 from llawco import pipeline
 from llawco import studies as S
 from llawco.inference import LLawCoPlanner
@@ -103,7 +104,7 @@ def _episodes(eval_dir: str) -> tuple[dict[str, dict], int]:
     """The scored episodes of an evaluation (backend errors left out) and how many it asked for."""
     with open(os.path.join(eval_dir, "results.json")) as f:
         results = json.load(f)
-    eps = {e["episode_id"]: e for e in results["episodes"] if e.get("status") != "backend_error"}
+    eps = {e["episode_id"]: e for e in results["episodes"] if e.get("status") not in UNSCORED}
     return eps, results.get("asked", len(results["episodes"]))
 
 

@@ -17,7 +17,7 @@ from agents.llm.base import Request, Sampling
 from jaxworld.trace import EpisodeRecord
 from agents.planners import load_template
 from llawco.laws import Law, laws_text, parse_laws
-from llawco.traces import agents_of, episode_text, history_line
+from llawco.traces import episode_text, history_line
 
 MAX_REASON_CHARS = 600
 
@@ -235,8 +235,7 @@ def relevant_law(action: str, laws: list[Law]) -> Law:
 
 def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:
     """The agent's last (at most 10) decisions before its decision number `upto`, one line each."""
-    lines = [history_line(d) for d in rec.of(agent)][:upto]
-    return "\n".join(lines[-10:]) or "(none)"
+    return "\n".join(history_line(d) for d in rec.of(agent)[max(0, upto - 10):upto]) or "(none)"
 
 
 def make_analyst(kind: str, backend=None, prompt_dir: str | None = None, sampling: Sampling | None = None,
@@ -250,4 +249,4 @@ def make_analyst(kind: str, backend=None, prompt_dir: str | None = None, samplin
     raise ValueError(f"unknown analyst {kind!r}; allowed: rules, llm")
 
 
-__all__ = ["LLMAnalyst", "RulesAnalyst", "RULE_LAWS", "agents_of", "detect_patterns", "make_analyst", "relevant_law"]
+__all__ = ["LLMAnalyst", "RulesAnalyst", "RULE_LAWS", "detect_patterns", "make_analyst", "relevant_law"]

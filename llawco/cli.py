@@ -17,7 +17,6 @@ import time
 from jaxworld.cli import add_common_flags, run_parsed
 
 EXIT_PARTIAL = 3  # as `agents eval`: some episodes ended outside the agents' play and are not scored
-STAGES = ("collect", "backbone", "analyze", "laws", "select", "reflect", "sft", "eval")
 COMMANDS = {
     "run": "the whole chain (then the ablations when the config has an ablate section)",
     "ablate": "the ablation table: every variant of the ablate section beside Full",

@@ -15,14 +15,14 @@ import pydantic
 
 from agents.config import build_backends, load_config
 from agents.harness import Harness
-from jaxworld.config import ConfigPath, Section, load, validate
+from jaxworld.config import ConfigPath, Section, load, resolve_path, validate
 from jaxworld.files import check_writable
 from llawco import backbone, stages
 from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
 from llawco.laws import load_laws, save_laws
 from llawco.sections import AblateConfig, RunSection
-from llawco.sft import NOT_LEARNED, SFTConfig, SFTSettings, served_base, train
+from llawco.sft import SFTConfig, SFTSettings, learned_settings, served_base, train
 
 class AnalystConfig(pydantic.BaseModel):
     """Who writes reasons, laws, verdicts and thoughts: `rules`, or `llm` with a `backend`; the analyst's
@@ -66,10 +66,7 @@ class PipelineConfig(Section):
     @pydantic.field_validator("inference_laws")
     @classmethod
     def _inference_laws(cls, v, info: pydantic.ValidationInfo):
-        if v is None or v == "manual":
-            return v
-        base = (info.context or {}).get("base")
-        return v if base is None or os.path.isabs(v) else os.path.normpath(os.path.join(base, v))
+        return v if v == "manual" else resolve_path(v, info)  # "manual": the manual law file
 
     @pydantic.model_validator(mode="after")
     def _consistent(self) -> "PipelineConfig":
@@ -131,8 +128,7 @@ def backbone_model(cfg: dict) -> str | None:
 
 
 def _sft_settings(cfg: dict) -> dict:
-    learned = {k: v for k, v in cfg["sft"].items() if k not in NOT_LEARNED}  # logging, checkpoints: same adapter
-    return {**learned, "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
+    return {**learned_settings(cfg["sft"]), "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
 
 
 def sft_dir(cfg: dict) -> str:

@@ -17,7 +17,6 @@ chat template's generation markers (TRL's `assistant_only_loss`) and a weighted 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import shutil
@@ -26,6 +25,7 @@ from typing import Literal
 import pydantic
 
 from jaxworld.config import Section
+from llawco.stages import stage_key
 
 IGNORE = -100
 
@@ -42,6 +42,11 @@ PRESETS: dict[str, dict] = {
 }
 # Settings that change how a run is watched or saved, not what it learns (left out of cache keys).
 NOT_LEARNED = ("report_to", "logging_steps", "save_steps", "save_total_limit", "resume")
+
+
+def learned_settings(settings: dict) -> dict:
+    """The settings that change what is learned (logging and checkpointing do not: the same adapter)."""
+    return {k: v for k, v in settings.items() if k not in NOT_LEARNED}
 
 
 class SFTSettings(Section):
@@ -115,7 +120,6 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
 
 def _weighted_loss(logits, input_ids, labels, attention_mask, prompt_weight: float):
     """Mean next-token loss on the answer plus `prompt_weight` times the mean loss on the prompt."""
-    import torch
     import torch.nn.functional as F
 
     logits, targets = logits[:, :-1].float(), input_ids[:, 1:]
@@ -187,13 +191,9 @@ def _check_reporters(report_to) -> None:
 
 def _fingerprint(cfg: SFTConfig) -> str:
     """What a checkpoint belongs to: the data and every setting that changes what is learned."""
-    h = hashlib.sha256()
-    with open(cfg.data, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    learned = {k: v for k, v in cfg.model_dump().items() if k not in NOT_LEARNED + ("output",)}
-    h.update(json.dumps(learned, sort_keys=True, default=str).encode())
-    return h.hexdigest()
+    learned = learned_settings(cfg.model_dump())
+    learned.pop("output")
+    return stage_key([cfg.data], learned)
 
 
 def _checkpoints(cfg: SFTConfig) -> tuple[str, bool]:
@@ -204,7 +204,10 @@ def _checkpoints(cfg: SFTConfig) -> tuple[str, bool]:
     folder = os.path.join(cfg.output, "checkpoints")
     stamp, key = os.path.join(folder, "fingerprint.txt"), _fingerprint(cfg)
     if os.path.isdir(folder):
-        old = open(stamp).read().strip() if os.path.exists(stamp) else None
+        old = None
+        if os.path.exists(stamp):
+            with open(stamp, encoding="utf-8") as f:
+                old = f.read().strip()
         if old != key:
             shutil.rmtree(folder)
     write_text_atomic(stamp, key)

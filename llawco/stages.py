@@ -152,10 +152,8 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
     for rec in load_records(traces):
         if rec.episode_id not in keep:
             continue
-        seen: dict[int, int] = {}
         for d in rec.decisions:
             a = d.agent
-            seen[a] = seen.get(a, 0) + 1
             if agents is not None and a not in agents:
                 continue
             if not d.prompt:
@@ -171,7 +169,7 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
                                           {"role": "user", "content": planner.user_prompt(d.prompt, a)},
                                           {"role": "assistant", "content": answer}]})
                 continue
-            history = history_for(rec, a, seen[a] - 1)
+            history = history_for(rec, a, d.index)
             thought, law = None, None
             for attempt in range(2):
                 thought = analyst.reflect(history, d.prompt, action, laws, attempt)
@@ -196,7 +194,8 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
 
 def answer_of(d: DecisionRecord, answers: str = "letters") -> str | None:
     """How a traced decision's choice is answered on the menu it was shown: its letter or its option
-    text; None when that menu does not list it (a fallback, a JAX seat's wait)."""
+    text; a message written out (`send a message: ...`, which the parser reads as such); None when the
+    menu does not list it (a fallback, a JAX seat's wait)."""
     if d.choice.letter is None:
-        return None
+        return d.choice.text if d.command.skill == "send_message" else None
     return d.choice.letter if answers == "letters" else d.choice.text

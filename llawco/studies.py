@@ -98,7 +98,7 @@ def first_step_agreement(trace_folders: list[str]) -> dict[tuple[int, int], floa
             for d in rec.decisions:
                 key = (rec.episode_id, d.agent)
                 if key not in first:
-                    first[key] = d.command.key()
+                    first[key] = d.command
         firsts.append(first)
     out = {}
     for i in range(len(firsts)):

@@ -9,7 +9,7 @@ from __future__ import annotations
 from jaxworld.trace import DecisionRecord, EpisodeRecord, load_records
 from jaxworld import types as T
 
-__all__ = ["action_history", "agents_of", "episode_text", "load_records", "rho", "split"]
+__all__ = ["action_history", "episode_text", "load_records", "rho", "split"]
 
 
 def rho(rec: EpisodeRecord) -> float:
@@ -30,10 +30,6 @@ def history_line(d: DecisionRecord) -> str:
 def action_history(rec: EpisodeRecord, agent: int) -> list[str]:
     """One line per decision of `agent`: `frame F: <action> (result)`."""
     return [history_line(d) for d in rec.of(agent)]
-
-
-def agents_of(rec: EpisodeRecord) -> list[int]:
-    return rec.agents()
 
 
 def episode_text(rec: EpisodeRecord) -> str:

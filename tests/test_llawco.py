@@ -440,3 +440,19 @@ def test_reflect_with_nothing_retained_is_a_clear_error(tmp_path, traces):
         stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), str(tmp_path / "sft.jsonl"),
                        RulesAnalyst())
     assert not (tmp_path / "sft.jsonl").exists()  # no half artifact that a later run would take as done
+
+
+def test_a_written_out_message_is_answered_by_its_text():
+    """Regression (schema 2): a message written as the answer (no letter on the menu) was dropped from the
+    imitation and SFT data; the parser reads `send a message: ...` as such, so that is its answer."""
+    from jaxworld.trace import Choice, Command, DecisionRecord
+
+    said = DecisionRecord(0, 0, 0, "commpartnr", Choice(None, "send a message: I take the kitchen",
+                                                        Command("send_message", text="I take the kitchen")))
+    waited = DecisionRecord(0, 1, 5, "react", Choice(None, "wait", Command("wait")))
+    picked = DecisionRecord(0, 2, 9, "react", Choice("B", "explore current room <Office> (4000)", Command("explore")))
+    for answers in ("letters", "texts"):
+        assert stages.answer_of(said, answers) == "send a message: I take the kitchen"
+        assert stages.answer_of(waited, answers) is None
+    assert stages.answer_of(picked, "letters") == "B"
+    assert stages.answer_of(picked, "texts") == "explore current room <Office> (4000)"

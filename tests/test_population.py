@@ -96,3 +96,35 @@ def test_economy_rows_are_paired_differences():
     assert set(result["rows"]) == {"chatter", "rare_vs_enough"}
     assert result["rows"]["chatter"]["n"] == 4 and result["rows"]["chatter"]["diff"] <= 0.0
     assert "| chatter |" in economy.markdown(result)
+
+
+def test_each_population_seat_is_its_own_and_other_jax_seats_take_no_options(tmp_path):
+    """Regression: only the first population seat's options were read (a second one's, even bad ones, were
+    ignored), and options on a heuristic seat were dropped without a word."""
+    seat = lambda **o: {"planner": "population", "options": o}  # noqa: E731
+    base = {"split": "tdw24-test", "episodes": 1, "batch_size": 1, "world": WORLD, "output": str(tmp_path)}
+    with pytest.raises(ValueError, match=r"population seat: unknown option\(s\) \['bogus'\]"):
+        Harness({**base, "agents": [seat(seed=1), seat(bogus=3)]}, {})
+    with pytest.raises(ValueError, match=r"seat 'heuristic' takes no options, got \['seed'\]"):
+        Harness({**base, "agents": [{"planner": "heuristic", "options": {"seed": 1}}]}, {})
+    h = Harness({**base, "agents": [seat(prevalence={"chatter": 1.0}), seat(prevalence={"wander": 1.0})]}, {})
+    assert h._habits(episodes.split_ids("tdw24-test", 1)[0]) == [["chatter"], ["wander"]]
+
+
+def test_team_habits_name_only_population_agents_and_the_draw_compiles_once():
+    from jaxworld.policies import population as P
+
+    pop = Population.of(chatter=1.0)
+    specs = episodes.specs(episodes.split_ids("tdw24-test", 3))
+    assert P.team_habits((pop, "heuristic"), specs, T.Params()) == [[["chatter"], []]] * 3
+    before = P._drawer.cache_info().misses
+    pop.draw(specs, T.Params())
+    pop.draw(specs, T.Params())
+    assert P._drawer.cache_info().misses == before  # compiled by the first draw above, not once per call
+
+
+def test_world_omniscient_is_refused_in_eval_configs():
+    from agents.config import validate_eval_config
+
+    with pytest.raises(ValueError, match="world: omniscient: the oracle.s seats see everything"):
+        validate_eval_config({"world": {"omniscient": [0]}})

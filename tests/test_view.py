@@ -13,7 +13,6 @@ from PIL import Image
 from agents.harness import Harness
 from agents.llm.scripted import ScriptedBackend
 from jaxworld import cli, html_view
-from jaxworld import types as T
 from jaxworld.trace import load_records
 
 WORLD = {"max_frames": 600}  # the harness tests' world: one compile for both files

@@ -11,6 +11,11 @@ import json
 from typing import Protocol, Sequence
 
 
+# Bounds of a request's sampling parameters (checked by Sampling and, before batching, by agents serve).
+MAX_TEMPERATURE = 5.0
+MAX_TOKENS = 8192
+
+
 @dataclasses.dataclass(frozen=True)
 class Sampling:
     """Sampling parameters (CoELA's TDW-MAT defaults: temperature 0.7, top_p 1.0, 64 new tokens)."""
@@ -21,12 +26,12 @@ class Sampling:
     stop: tuple[str, ...] = ()
 
     def __post_init__(self):
-        if not 0.0 <= self.temperature <= 5.0:
-            raise ValueError(f"sampling.temperature must be in [0, 5], got {self.temperature}")
+        if not 0.0 <= self.temperature <= MAX_TEMPERATURE:
+            raise ValueError(f"sampling.temperature must be in [0, {MAX_TEMPERATURE:g}], got {self.temperature}")
         if not 0.0 < self.top_p <= 1.0:
             raise ValueError(f"sampling.top_p must be in (0, 1], got {self.top_p}")
-        if not 1 <= self.max_tokens <= 8192:
-            raise ValueError(f"sampling.max_tokens must be in [1, 8192], got {self.max_tokens}")
+        if not 1 <= self.max_tokens <= MAX_TOKENS:
+            raise ValueError(f"sampling.max_tokens must be in [1, {MAX_TOKENS}], got {self.max_tokens}")
 
     @property
     def greedy(self) -> bool:

@@ -42,14 +42,15 @@ def get_policy(name: "str | Population") -> Policy:
 
 def team_policy(names: tuple) -> Policy:
     """Agent i follows policy names[i % len(names)] (e.g. ('heuristic', 'random'); an entry may be a
-    Population)."""
-    policies = [get_policy(n) for n in names]
+    Population). Each distinct entry is computed once."""
+    distinct = list(dict.fromkeys(names))
+    policies = [get_policy(n) for n in distinct]
 
     def policy(key, state, params):
         acts = [p(key, state, params) for p in policies]
         if len(acts) == 1:
             return acts[0]
-        pick = jnp.arange(params.num_agents) % len(acts)
+        pick = jnp.asarray([distinct.index(names[i % len(names)]) for i in range(params.num_agents)])
         return jax.tree.map(
             lambda *xs: jnp.choose(pick.reshape(pick.shape + (1,) * (xs[0].ndim - 1)), xs, mode="clip"), *acts
         )

@@ -27,6 +27,7 @@ Habits (:data:`HABITS`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -93,19 +94,27 @@ class Population:
 
     def draw(self, specs: T.EpisodeSpec, params: T.Params) -> np.ndarray:
         """bool[B, A, len(HABITS)] for a batch of specs, on the host."""
-        return np.asarray(jax.jit(jax.vmap(lambda s: self.flags(s, params.num_agents)))(specs))
+        return np.asarray(_drawer(self, params.num_agents)(specs))
 
     def policy(self):
         return lambda key, state, params: population_policy(self, state, params)
 
-    def label(self) -> str:
-        on = [f"{h}={p:g}" for h, p in self.prevalence if p > 0]
-        return "population(" + ",".join(on) + ")" if on else "population(plain)"
+
+@functools.lru_cache(maxsize=32)
+def _drawer(pop: Population, num_agents: int):
+    """The jitted batch draw of a population, compiled once (the harness draws at every finished episode)."""
+    return jax.jit(jax.vmap(lambda s: pop.flags(s, num_agents)))
 
 
-def habit_names(flags) -> list[list[str]]:
-    """Per agent, the names of its habits (flags: bool[A, len(HABITS)])."""
-    return [[h for h, on in zip(HABITS, row) if on] for row in np.asarray(flags).tolist()]
+def team_habits(team: tuple, specs: T.EpisodeSpec, params: T.Params) -> list[list[list[str]]]:
+    """Per episode of `specs`, per agent, the habits it drew: agent a plays team[a % len(team)], and only
+    Population entries draw habits (every other agent has none)."""
+    A = params.num_agents
+    per_agent = [team[a % len(team)] for a in range(A)]
+    drawn = {pop: pop.draw(specs, params) for pop in set(e for e in per_agent if isinstance(e, Population))}
+    B = int(np.asarray(specs.family).shape[0])
+    return [[[h for h, on in zip(HABITS, drawn[e][b, a]) if on] if isinstance(e, Population) else []
+             for a, e in enumerate(per_agent)] for b in range(B)]
 
 
 def _division_heard(state: T.State, a, marker: jax.Array) -> jax.Array:
@@ -145,6 +154,8 @@ def population_policy(pop: Population, state: T.State, params: T.Params) -> T.Ac
     length = jnp.where(first, divide.length, chatter.length)
     sending = act.skill == T.Skill.SEND_MESSAGE
     act = act._replace(msg=jnp.where(sending[:, None], msg, act.msg), msg_len=jnp.where(sending, length, act.msg_len))
+    if dict(pop.prevalence).get("epsilon", 0.0) == 0.0:
+        return act
     # epsilon: a random action, drawn from the episode's own key, the frame and the agent.
     _, layout_key = generator.spec_keys(state.spec)
     u = jax.random.uniform(jax.random.fold_in(jax.random.fold_in(layout_key, _STREAM + 1), state.frame), (A,))

@@ -93,19 +93,18 @@ def dialogue(ep: dict, a: int, params: T.Params, last: int = DIALOGUE_LAST) -> l
     return out[-last:]
 
 
-def received_messages(ep: dict, a: int, params: T.Params) -> list[tuple[int, int, int, str]]:
+def received_messages(ep: dict, a: int, params: T.Params, skip=frozenset()) -> list[tuple[int, int, int, str]]:
     """(number, sender, frame, text) of the messages agent a has received and still holds, oldest first;
-    `number` counts the episode's messages from 0, so it names a message across decisions."""
+    `number` counts the episode's messages from 0, so it names a message across decisions. Messages whose
+    number is in `skip` are left out (and not decoded)."""
     count, cap = ep["msg_count"], params.message_capacity
     out = []
     for n in range(max(0, count - cap), count):
         slot = n % cap
-        if ep["msg_received"][a][slot] and ep["msg_sender"][slot] != a:
+        if n not in skip and ep["msg_received"][a][slot] and ep["msg_sender"][slot] != a:
             out.append((n, ep["msg_sender"][slot], ep["msg_frame"][slot],
                         decode(ep["msg_bytes"][slot], ep["msg_len"][slot])))
     return out
-
-
 
 
 def _history(st: StaticText, rec: list[int]) -> list[tuple[int, str, int]]:
@@ -144,8 +143,6 @@ def _labels(st: StaticText, mask: int) -> list[str]:
     """Labels of the objects in a bit mask of the record, in object order."""
     labels = st.obj_labels
     return [labels[o] for o in BITS[mask]]
-
-
 
 
 def _held(st: StaticText, rec: list[int]) -> list[tuple[str, list[str]] | None]:
