@@ -40,8 +40,20 @@ class CompiledWorld(NamedTuple):
     refill: Callable  # (state, fresh, rows) -> state with fresh episodes scattered into rows
 
 
-@functools.lru_cache(maxsize=16)
 def compile_world(params: T.Params, jax_team: tuple[str, ...], round_frames: int | None) -> CompiledWorld:
+    """The batch functions of the world `params` for the JAX seats `jax_team`. Programs are shared by
+    every world with the same static part: the costs are an argument, so another cost does not compile."""
+    fns = _compiled_world(params.static(), jax_team, round_frames)
+
+    def bound(f):
+        return functools.partial(f, params=params)
+
+    return fns._replace(reset=bound(fns.reset), step=bound(fns.step), jax_actions=bound(fns.jax_actions))
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_world(static: T.Params, jax_team: tuple[str, ...], round_frames: int | None) -> CompiledWorld:
+    del static  # the cache key: the programs below compile per static part, through their params argument
     policy = policies.team_policy(jax_team)
 
     def outcomes(s):  # what decides whether an episode is over, and how
@@ -50,16 +62,16 @@ def compile_world(params: T.Params, jax_team: tuple[str, ...], round_frames: int
     def refill(state, fresh, rows):  # rows: int[chunk], one per fresh episode; past the batch: dropped
         return jax.tree.map(lambda s, f: s.at[rows].set(f, mode="drop"), state, fresh)
 
-    def reset(spec):
-        return dynamics.reset(spec, params)
+    def reset(spec, params):
+        return jax.vmap(lambda sp: dynamics.reset(sp, params))(spec)
 
-    def decision_step(s, a):
-        return dynamics.step_until_decision(s, a, params, round_frames)
+    def decision_step(s, a, params):
+        return jax.vmap(lambda s_, a_: dynamics.step_until_decision(s_, a_, params, round_frames))(s, a)
 
-    def jax_seats(s):
-        return policy(None, s, params)
+    def jax_seats(s, params):
+        return jax.vmap(lambda s_: policy(None, s_, params))(s)
 
-    return CompiledWorld(jax.jit(jax.vmap(reset)), jax.jit(jax.vmap(decision_step)), jax.jit(jax.vmap(jax_seats)),
+    return CompiledWorld(jax.jit(reset), jax.jit(decision_step), jax.jit(jax_seats),
                          jax.jit(outcomes), jax.jit(jax.vmap(dynamics.metrics)), jax.jit(refill))
 
 

@@ -40,8 +40,10 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
         final, m = rollout.run_batch(specs, (agents,), params)
         frames = int(np.asarray(m["frames"]).sum())
         best = min(best, time.perf_counter() - t0)
+    state_bytes = sum(x.nbytes for x in jax.tree.leaves(final)) // batch
     return {
-        "agents": agents, "batch": batch, "devices": jax.device_count(),
+        "agents": agents, "batch": batch, "devices": jax.device_count(), "state_bytes_per_episode": state_bytes,
+        "seconds_per_batch": best,
         "episode_frames": frames, "seconds": best, "frames_per_s": frames / best,
         "episodes_per_s": batch / best, "first_call_s": compile_s,
         "transport_rate": float(np.asarray(m["transport_rate"]).mean()),
@@ -67,11 +69,12 @@ def main() -> None:
                "--batch", *map(str, args.batch)]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
         rows += json.loads(out.strip().splitlines()[-1])
-    print("| agents | devices | batch | frames/s | episodes/s | first call (s) | Comp. |")
-    print("|---|---|---|---|---|---|---|")
+    print("| agents | devices | batch | frames/s | episodes/s | s per batch | first call (s) | state bytes/episode | Comp. |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['agents']} | {r['devices']} | {r['batch']} | {r['frames_per_s']:,.0f} | "
-              f"{r['episodes_per_s']:.1f} | {r['first_call_s']:.1f} | {r['transport_rate']:.3f} |")
+              f"{r['episodes_per_s']:.1f} | {r['seconds_per_batch']:.2f} | {r['first_call_s']:.1f} | "
+              f"{r['state_bytes_per_episode']:,} | {r['transport_rate']:.3f} |")
     from jaxworld.files import write_json_atomic
 
     write_json_atomic(args.json, {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),

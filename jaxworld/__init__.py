@@ -3,7 +3,7 @@
 Importing the package registers the gymnasium id `jaxworld/Transport-v<world version>` (one episode,
 `jaxworld.gym_env.TransportEnv`) with its vector entry point (`TransportVectorEnv`, for
 `gymnasium.make_vec`). Without importing it first, name the module in the id: `gymnasium.make(
-"jaxworld:jaxworld/Transport-v0")`.
+"jaxworld:jaxworld/Transport-v1")`.
 """
 
 import gymnasium as _gymnasium

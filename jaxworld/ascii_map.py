@@ -61,4 +61,4 @@ def state_text(state: T.State) -> str:
 
 def house_text(episode_id: str, params: T.Params = T.Params()) -> str:
     spec = jax.tree.map(lambda x: x[0], episodes.specs([episode_id]))
-    return f"{episode_id}\n" + state_text(jax.jit(dynamics.reset, static_argnums=1)(spec, params))
+    return f"{episode_id}\n" + state_text(jax.jit(dynamics.reset)(spec, params))

@@ -3,10 +3,10 @@
     jaxworld eval --split test --episodes 200 --agents heuristic
     jaxworld eval --split tdw24-test --agents heuristic,random move_frames=10
     jaxworld ids tdw24-test
-    jaxworld show tw0-f04-p0000007-l1-enough-food
-    jaxworld render tw0-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif
+    jaxworld show tw1-f04-p0000007-l1-enough-food
+    jaxworld render tw1-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif
     jaxworld view runs/eval/react_tiny -o view/index.html
-    jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
+    jaxworld play tw1-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
 
 World parameters are given as positional KEY=VALUE items (the same override syntax as every config of
 the project: see jaxworld.config). Bad input ends with one line on stderr and exit code 2 (`--debug`
@@ -124,6 +124,23 @@ def _cmd_economy(args) -> int:
     if args.json:
         check_writable(args.json)
     t0 = time.perf_counter()
+    if args.grid:
+        grid = {}
+        for item in args.grid:
+            name, sep, raw = item.partition("=")
+            try:
+                grid[name] = [int(v) for v in raw.split(",") if v.strip()] if sep else []
+            except ValueError:
+                raise ValueError(f"--grid {item!r}: expected FIELD=INT,INT,... (e.g. move_frames=16,17)") from None
+        worlds = economy.sweep(grid, args.split, args.episodes, params, batch_size=args.batch_size)
+        print(f"{args.episodes} episodes of {args.split!r}, world v{T.WORLD_VERSION}, {len(worlds)} worlds; "
+              f"{time.perf_counter() - t0:.0f} s")
+        print(economy.sweep_markdown(worlds))
+        if args.json:
+            write_json_atomic(args.json, {"split": args.split, "world_version": T.WORLD_VERSION, "worlds": worlds,
+                                          "params": dataclasses.asdict(params)})
+            print(f"wrote {args.json}")
+        return 0
     result = economy.economy(args.split, args.episodes, params, batch_size=args.batch_size)
     result["seconds"] = time.perf_counter() - t0
     print(f"{args.episodes} episodes of {args.split!r}, world v{T.WORLD_VERSION}: plain heuristic Comp. "
@@ -222,6 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     eco.add_argument("--episodes", type=positive_int, default=512, help="how many episodes (paired)")
     eco.add_argument("--batch-size", type=positive_int, default=512, help="episodes per compiled batch")
     eco.add_argument("--json", default=None, help="write the rows here")
+    eco.add_argument("--grid", action="append", default=[], metavar="FIELD=V1,V2",
+                     help="sweep a cost over these values (repeatable; every combination is one world, all "
+                          "in one compiled program): heuristic, oracle, no_containers and rare_vs_enough per world")
     eco.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="world parameters")
     eco.set_defaults(func=_cmd_economy)
 

@@ -8,10 +8,15 @@ Each row is a paired difference on the same episodes, `variant - plain` (95% CI 
   and task (the setting changed).
 
     jaxworld economy --split test --episodes 512 --json runs/economy.json
+
+`sweep` (`jaxworld economy --grid move_frames=16,17 --grid explore_frames=60,80`) reports the calibration
+figures (heuristic, oracle, no_containers, rare_vs_enough) of every world of a cost grid. The costs are a
+vmapped pytree (:func:`jaxworld.rollout.sweep`): the whole grid is one compiled program per team.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -54,4 +59,40 @@ def markdown(result: dict) -> str:
     for name, r in result["rows"].items():
         sign = "" if r["ci95"] < abs(r["diff"]) else " (CI includes 0)"
         lines.append(f"| {name} | {r['diff']:+.3f} | ± {r['ci95']:.3f}{sign} | {r['n']} |")
+    return "\n".join(lines)
+
+
+def sweep(grid: dict[str, list[int]], split: str = "test", count: int = 512, params: T.Params | None = None,
+          batch_size: int = 512) -> list[dict]:
+    """Per world of the grid (every combination of the listed cost values, applied to `params`): its
+    costs, the heuristic's and the oracle's mean rates, and the paired no_containers and rare_vs_enough
+    rows. Raises ValueError naming a field that is not a cost."""
+    params = params or T.Params()
+    for name, values in grid.items():
+        if name not in T.COST_FIELDS:
+            raise ValueError(f"economy grid: {name!r} is not a cost; allowed: {', '.join(T.COST_FIELDS)}")
+        if not values:
+            raise ValueError(f"economy grid: give at least one value for {name}")
+    names = list(grid)
+    worlds = [params.replace(**dict(zip(names, combo))) for combo in itertools.product(*grid.values())]
+    ids = episodes.split_ids(split, count)
+    rate = lambda ids_, team: rollout.sweep(ids_, team, worlds, batch_size)["transport_rate"]  # noqa: E731
+    plain, oracle = rate(ids, ("heuristic",)), rate(ids, ("oracle",))
+    no_containers = rate(ids, (Population.only("no_containers"),))
+    enough = rate([with_setting(e, "enough") for e in ids], ("heuristic",))
+    rare = rate([with_setting(e, "rare") for e in ids], ("heuristic",))
+    return [{"costs": {n: getattr(w, n) for n in names}, "heuristic": float(plain[i].mean()),
+             "oracle": float(oracle[i].mean()),
+             "rows": {"no_containers": paired(no_containers[i], plain[i]), "rare_vs_enough": paired(rare[i], enough[i])}}
+            for i, w in enumerate(worlds)]
+
+
+def sweep_markdown(worlds: list[dict]) -> str:
+    names = list(worlds[0]["costs"]) if worlds else []
+    lines = ["| " + " | ".join(names) + " | heuristic | oracle | no_containers | rare_vs_enough |",
+             "|" + "---|" * (len(names) + 4)]
+    for w in worlds:
+        rows = [f"{w['rows'][k]['diff']:+.3f} ± {w['rows'][k]['ci95']:.3f}" for k in ("no_containers", "rare_vs_enough")]
+        lines.append("| " + " | ".join(str(w["costs"][n]) for n in names)
+                     + f" | {w['heuristic']:.3f} | {w['oracle']:.3f} | " + " | ".join(rows) + " |")
     return "\n".join(lines)

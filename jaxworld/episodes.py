@@ -2,7 +2,7 @@
 
 An episode id names everything the generator needs, so the same id always regenerates the same episode:
 
-    tw0-f03-p0000007-l1-enough-food
+    tw1-f03-p0000007-l1-enough-food
     ^^^ world version, family, floorplan seed, layout seed, container setting, task
 
 Splits:
@@ -46,7 +46,8 @@ def parse_id(eid: str) -> tuple[int, int, int, int, int]:
     version, family, floorplan, layout = (int(m.group(i)) for i in range(1, 5))
     if version != T.WORLD_VERSION:
         raise ValueError(
-            f"episode id {eid!r} is from world version {version}; this is version {T.WORLD_VERSION}"
+            f"episode id {eid!r} is from world version {version}; this is version {T.WORLD_VERSION} (ids of "
+            f"another version regenerate only under that version's jaxworld)"
         )
     if not 0 <= family < generator.NUM_FAMILIES:
         raise ValueError(f"episode id {eid!r}: family must be in [0, {generator.NUM_FAMILIES - 1}]")

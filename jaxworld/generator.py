@@ -24,6 +24,7 @@ _SLOT_EDGES = np.array(
     dtype=np.int32,
 )
 EXTRA_DOOR_PROBABILITY = 0.35
+TARGET_ROOMS = 3  # rooms the ten targets are spread over
 
 
 def _family_templates() -> np.ndarray:
@@ -177,24 +178,41 @@ def _random_cell(key: jax.Array, rect: jax.Array) -> jax.Array:
 
 
 def spec_keys(spec: T.EpisodeSpec) -> tuple[jax.Array, jax.Array]:
-    """The floorplan key and the layout key of an episode; stable across runs and batch positions."""
+    """The floorplan key and the layout key of an episode; stable across runs and batch positions.
+
+    The layout key does not depend on the container setting (only the containers' placement does, see
+    `generate`): an episode and its `rare` twin share rooms, targets and starts, so that a paired
+    comparison of the settings changes nothing else."""
     base = jax.random.key(T.WORLD_VERSION)
     floor_key = jax.random.fold_in(jax.random.fold_in(base, spec.family), spec.floorplan)
     layout_key = jax.random.fold_in(jax.random.fold_in(floor_key, 1), spec.layout)
-    # Each container setting and task gets its own placement within the same layout seed.
-    layout_key = jax.random.fold_in(layout_key, spec.containers * len(T.TASKS) + spec.task)
+    layout_key = jax.random.fold_in(layout_key, spec.task)
     return floor_key, layout_key
 
 
+def _rooms_by_preference(key: jax.Array, first: jax.Array, then: jax.Array) -> jax.Array:
+    """A random order of the rooms: those in `first`, then those in `then`, then the rest."""
+    u = jax.random.uniform(key, first.shape)
+    return jnp.argsort(jnp.where(first, u, jnp.where(then, 2.0 + u, 4.0 + u)))
+
+
 def generate(spec: T.EpisodeSpec, params: T.Params) -> T.State:
-    """Build the initial state of one episode from its spec. Pure; vmap it for batches."""
+    """Build the initial state of one episode from its spec. Pure; vmap it for batches.
+
+    Where things go (world version 1; BENCHMARKS.md, "world v1", has the sweep behind it): the agents
+    start in a random room and the Bedroom is the room farthest from it; the targets lie in
+    TARGET_ROOMS rooms, drawn from the half of the rooms farthest from the bed, so that a trip to the bed
+    is long and a full load (a container) saves trips; `enough` puts its containers in (up to) two of
+    the target rooms, `rare` its two in one room away from the targets."""
     floor_key, layout_key = spec_keys(spec)
     room_rect, room_valid, num_rooms, door_cell, next_hop, room_dist = _geometry(floor_key, spec.family, params)
     rooms = jnp.arange(T.MAX_ROOMS)
     keys = jax.random.split(layout_key, 12)
 
+    # The start room, and the Bedroom as far from it as the house allows.
+    start_room = _masked_choice(keys[9], room_valid)
+    bed_room = jnp.argmax(jnp.where(room_valid, room_dist[start_room], -1)).astype(jnp.int32)
     # Room types: one Bedroom, the other rooms get distinct other types.
-    bed_room = _masked_choice(keys[0], room_valid)
     others = jnp.asarray([t for t in range(len(T.ROOM_TYPES)) if t != T.BEDROOM])
     perm = jax.random.permutation(keys[1], others)
     slot_of_room = jnp.cumsum(room_valid & (rooms != bed_room)) - 1
@@ -207,20 +225,26 @@ def generate(spec: T.EpisodeSpec, params: T.Params) -> T.State:
     banned_type = jnp.where(is_food, T.OFFICE, T.KITCHEN)
     container_room_ok = placeable & (room_type != banned_type)
 
-    # Targets: 10 of the task's kinds, anywhere but the Bedroom.
-    target_rooms = jax.random.categorical(
-        keys[2], jnp.where(placeable, 0.0, -jnp.inf), shape=(T.NUM_TARGETS,)
-    )
+    # Targets: 10 of the task's kinds in TARGET_ROOMS rooms, from the far half (from the bed) first.
+    from_bed = jnp.where(placeable, room_dist[bed_room], -1)
+    median = jnp.sort(jnp.where(placeable, from_bed, 10**6))[placeable.sum() // 2]
+    target_room_order = _rooms_by_preference(keys[0], placeable & (from_bed >= median), placeable)
+    n_target_rooms = jnp.minimum(TARGET_ROOMS, placeable.sum())
+    target_rooms = target_room_order[jax.random.randint(keys[2], (T.NUM_TARGETS,), 0, n_target_rooms)]
     target_kind = jax.random.randint(keys[3], (T.NUM_TARGETS,), 0, len(T.FOOD_TARGETS))
     target_name = target_kind + jnp.asarray(T.TARGET_NAME_OFFSET)[spec.task]
 
-    # Containers: "enough" = 5 over (at most) 2 rooms, "rare" = 2 in 1 room.
+    # Containers: "enough" = 5 over (at most) 2 rooms, target rooms first; "rare" = 2 in 1 room, away
+    # from the targets when the house allows. Only this placement depends on the setting.
     rare = spec.containers == 1
+    container_key = jax.random.split(jax.random.fold_in(layout_key, 100 + spec.containers), 2)
     n_containers = jnp.where(rare, 2, T.MAX_CONTAINERS)
-    room_order = _masked_order(keys[4], container_room_ok)
+    has_target = jnp.zeros(T.MAX_ROOMS, bool).at[target_rooms].set(True)
+    room_order = _rooms_by_preference(
+        container_key[0], container_room_ok & jnp.where(rare, ~has_target, has_target), container_room_ok)
     n_ok = container_room_ok.sum()
     n_container_rooms = jnp.minimum(jnp.where(rare, 1, 2), n_ok)
-    pick = jax.random.randint(keys[5], (T.MAX_CONTAINERS,), 0, n_container_rooms)
+    pick = jax.random.randint(container_key[1], (T.MAX_CONTAINERS,), 0, n_container_rooms)
     pick = pick.at[1].set(jnp.where(n_container_rooms > 1, 1, 0))  # both rooms get one when there are two
     container_rooms = room_order[pick]
     container_kind = jax.random.randint(keys[6], (T.MAX_CONTAINERS,), 0, len(T.FOOD_CONTAINERS))
@@ -233,8 +257,7 @@ def generate(spec: T.EpisodeSpec, params: T.Params) -> T.State:
     obj_valid = ~obj_is_container | (jnp.arange(T.NUM_OBJECTS) - T.NUM_TARGETS < n_containers)
     ids = (jax.random.permutation(keys[8], 900)[: T.NUM_OBJECTS + 1] + 100).astype(jnp.int32)
 
-    # Agents start in one room (not the Bedroom), on random cells.
-    start_room = _masked_choice(keys[9], placeable)
+    # Agents start in the start room, on random cells.
     A = params.num_agents
     agent_pos = jax.vmap(_random_cell, in_axes=(0, None))(jax.random.split(keys[10], A), room_rect[start_room])
     L, M, O, R = params.message_len, params.message_capacity, T.NUM_OBJECTS, T.MAX_ROOMS

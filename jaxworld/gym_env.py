@@ -1,4 +1,4 @@
-"""Gymnasium faces of the world: `jaxworld/Transport-v0` (one episode) and a vector form (a batch in JAX).
+"""Gymnasium faces of the world: `jaxworld/Transport-v1` (one episode) and a vector form (a batch in JAX).
 
 An env step is a decision round: the deciding agents' actions start, then the world advances until some
 agent must decide again (the TDW-MAT stepping rule). Observation: for each agent its text (the rendering
@@ -8,8 +8,8 @@ Action: one menu index per agent (ignored for agents that are not deciding), or,
 answer string per agent that goes through `jaxworld.text.parse`.
 
     import gymnasium
-    env = gymnasium.make("jaxworld:jaxworld/Transport-v0", split="tdw24-test")   # no import needed first
-    venv = gymnasium.make_vec("jaxworld:jaxworld/Transport-v0", num_envs=64)      # TransportVectorEnv
+    env = gymnasium.make("jaxworld:jaxworld/Transport-v1", split="tdw24-test")   # no import needed first
+    venv = gymnasium.make_vec("jaxworld:jaxworld/Transport-v1", num_envs=64)      # TransportVectorEnv
 
 (`jaxworld:` makes gymnasium import the package, which registers the ids; after `import jaxworld` the
 plain id works too. Gymnasium 1.x has no plugin entry points, so the prefix is the way.)
@@ -38,14 +38,22 @@ MAX_TEXT = 16384
 SAMPLE_CHARSET = "".join(sorted(frozenset(string.printable) - set("\x0b\x0c\r")))  # what sample() draws
 
 
-@functools.lru_cache(maxsize=8)
 def compiled(params: T.Params):
-    """Jitted reset and decision step, single-episode and batched, for one world (cached)."""
+    """Jitted reset and decision step, single-episode and batched, for the world `params` (programs are
+    shared by worlds that differ in their costs only)."""
+    fns = _compiled(params.static())
+    return {k: (f if k == "metrics_batch" else functools.partial(f, params=params)) for k, f in fns.items()}
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(static: T.Params):
+    del static  # the cache key; the costs are the params argument
+    reset, sud = dynamics.reset, lambda s, a, params: dynamics.step_until_decision(s, a, params)
     return {
-        "reset": jax.jit(lambda spec: dynamics.reset(spec, params)),
-        "sud": jax.jit(lambda s, a: dynamics.step_until_decision(s, a, params)),
-        "reset_batch": jax.jit(jax.vmap(lambda spec: dynamics.reset(spec, params))),
-        "sud_batch": jax.jit(jax.vmap(lambda s, a: dynamics.step_until_decision(s, a, params))),
+        "reset": jax.jit(lambda spec, params: reset(spec, params)),
+        "sud": jax.jit(sud),
+        "reset_batch": jax.jit(lambda spec, params: jax.vmap(lambda sp: reset(sp, params))(spec)),
+        "sud_batch": jax.jit(lambda s, a, params: jax.vmap(lambda s_, a_: sud(s_, a_, params))(s, a)),
         "metrics_batch": jax.jit(jax.vmap(dynamics.metrics)),
     }
 
@@ -242,7 +250,7 @@ class TransportVectorEnv(gymnasium.vector.VectorEnv):
     next step with the next episode of the split (gymnasium's next-step autoreset). `info` holds each
     episode's id and metrics (`dynamics.metrics`: transport_rate, success, delivered, frames, decisions,
     messages, invalid_actions), arrays over the batch, after every step. The vector entry point of
-    `jaxworld/Transport-v0`: `gymnasium.make_vec("jaxworld:jaxworld/Transport-v0", num_envs=8)`.
+    `jaxworld/Transport-v1`: `gymnasium.make_vec("jaxworld:jaxworld/Transport-v1", num_envs=8)`.
     """
 
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}

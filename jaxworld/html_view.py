@@ -1,7 +1,7 @@
 """An HTML episode viewer for trace folders: one self-contained page per episode, and an index of a run.
 
     jaxworld view runs/eval/react_tiny                                   # index.html + a page per episode
-    jaxworld view runs/eval/react_tiny tw0-f04-p4024377-l0-enough-food -o page.html
+    jaxworld view runs/eval/react_tiny tw1-f04-p4024377-l0-enough-food -o page.html
 
 The traces (schema 2, :mod:`jaxworld.trace`) hold what every agent was shown and chose, not the world's
 states. The viewer rebuilds those: it resets the episode from its id with the run's world params and
@@ -59,11 +59,15 @@ def record_params(rec: EpisodeRecord) -> T.Params:
     return T.Params(**values)
 
 
-@functools.lru_cache(maxsize=8)
 def _world(params: T.Params) -> tuple[Callable, Callable]:
-    reset = jax.jit(lambda spec: dynamics.reset(spec, params))
-    step = jax.jit(lambda s, a: dynamics.step_until_decision(s, a, params))
-    return reset, step
+    reset, step = _programs()
+    return functools.partial(reset, params=params), functools.partial(step, params=params)
+
+
+@functools.lru_cache(maxsize=1)
+def _programs() -> tuple[Callable, Callable]:
+    return (jax.jit(dynamics.reset),
+            jax.jit(lambda s, a, params: dynamics.step_until_decision(s, a, params)))
 
 
 @dataclasses.dataclass

@@ -1,6 +1,6 @@
 """Play one agent from the terminal: read the text and the menu, answer with a letter or a message.
 
-    jaxworld play tw0-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
+    jaxworld play tw1-f04-p4024377-l0-enough-food --seat 0 --partner heuristic
 
 At the prompt: a letter (`B`), an option's text, `send a message: ...`, `help` for these commands, or
 `quit` (also Ctrl-D or Ctrl-C) to stop and see the episode's metrics so far.

@@ -33,12 +33,26 @@ def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.Stat
     return jax.lax.while_loop(lambda s: ~s.done, body, state)
 
 
-@functools.partial(jax.jit, static_argnames=("agents", "params"))
+@functools.partial(jax.jit, static_argnames=("agents",))
 def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params):
-    """Final states and metrics of a batch of episode specs played to their end by the team `agents`."""
+    """Final states and metrics of a batch of episode specs played to their end by the team `agents`.
+    The costs of `params` are traced: another cost reuses the compiled program."""
     policy = team_policy(agents)
     final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
     return final, jax.vmap(dynamics.metrics)(final)
+
+
+@functools.partial(jax.jit, static_argnames=("agents",))
+def sweep_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], worlds: T.Params):
+    """Metrics [W, B] of every episode of `specs` in every world of `worlds` (:func:`types.stack_params`),
+    in one program (vmap over the costs, then over the episodes)."""
+    policy = team_policy(agents)
+
+    def one_world(params):
+        final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+        return jax.vmap(dynamics.metrics)(final)
+
+    return jax.vmap(one_world)(worlds)
 
 
 def run(ids: list[str], agents: tuple[str, ...] = ("heuristic",), params: T.Params = T.Params(),
@@ -61,3 +75,20 @@ def run(ids: list[str], agents: tuple[str, ...] = ("heuristic",), params: T.Para
         for k, v in m.items():
             out.setdefault(k, []).append(np.asarray(v)[:n])
     return dynamics.exact_metrics({k: np.concatenate(v) for k, v in out.items()})
+
+
+def sweep(ids: list[str], agents: tuple[str, ...], worlds: list[T.Params], batch_size: int = 512):
+    """Per-world, per-episode metrics ([len(worlds), len(ids)] numpy arrays) of the team `agents` on the
+    episodes `ids` in each of `worlds`, which may differ in their costs only: one compiled program for
+    the whole sweep (the costs are a vmapped pytree). The same figures as `run` world by world."""
+    agents = tuple(agents)
+    for name in agents:
+        get_policy(name)
+    stacked = T.stack_params([with_oracle_seats(p, agents) for p in worlds])
+    out: dict[str, list[np.ndarray]] = {}
+    for lo in range(0, len(ids), batch_size):
+        chunk = ids[lo : lo + batch_size]
+        m = sweep_batch(episodes.specs(chunk), agents, stacked)
+        for k, v in m.items():
+            out.setdefault(k, []).append(np.asarray(v))
+    return dynamics.exact_metrics({k: np.concatenate(v, axis=1) for k, v in out.items()})

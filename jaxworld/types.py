@@ -1,8 +1,10 @@
 """Types of the transport world: constants, params, state and actions.
 
 The state of one episode is a :class:`State` of fixed-shape arrays; a batch of episodes is the same
-pytree with a leading batch axis. :class:`Params` is static (hashable) and lives apart from the state,
-as in gymnax.
+pytree with a leading batch axis. :class:`Params` lives apart from the state, as in gymnax: its shape
+fields (agents, message sizes, observability) are static, its costs (frame costs, budget, view radius, room
+sizes) are pytree leaves, so that a changed cost does not recompile and `jax.vmap` over stacked costs
+(:func:`stack_params`) runs a sweep in one program.
 """
 
 from __future__ import annotations
@@ -12,10 +14,11 @@ import enum
 from typing import NamedTuple
 
 import jax
+import numpy as np
 
 # Bump when the generator or the dynamics change behaviour: it is part of every episode id and of the
 # gymnasium id, so that results from different versions are never mixed silently.
-WORLD_VERSION = 0
+WORLD_VERSION = 1
 
 SLOT_ROWS, SLOT_COLS = 2, 4
 MAX_ROOMS = SLOT_ROWS * SLOT_COLS
@@ -129,27 +132,35 @@ def _check_range(name: str, value: int, low: int, high: int) -> None:
         raise ValueError(f"Params.{name} must be an integer in [{low}, {high}], got {value!r}")
 
 
+# Params fields that are pytree leaves (traced under jit and vmap); every other field is static.
+COST_FIELDS = ("max_frames", "move_frames", "grasp_frames", "put_frames", "drop_frames", "explore_frames",
+               "message_frames", "message_bytes_per_frame", "wait_frames", "view_radius", "min_room_size",
+               "max_room_size")
+
+
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Static world parameters. The defaults are the calibrated ones (see BENCHMARKS.md).
+    """World parameters. The defaults are the calibrated ones (see BENCHMARKS.md).
 
-    Frozen and hashable so that it can be a static argument of `jax.jit`. Every field is checked on
-    construction; a bad value raises a ValueError that names the field and the allowed range.
+    Frozen and hashable. A pytree: the fields of :data:`COST_FIELDS` are its leaves, the other fields
+    (shapes and observability) its static part, so `jax.jit` compiles once per static part and a cost
+    change reuses the program. Every field is checked on construction; a bad value raises a ValueError
+    that names the field and the allowed range (pytree unflattening, which carries tracers, skips it).
     """
 
     num_agents: int = 2
     max_frames: int = 3000
-    move_frames: int = 12
+    move_frames: int = 17
     grasp_frames: int = 10
     put_frames: int = 10
     drop_frames: int = 10
-    explore_frames: int = 340
+    explore_frames: int = 80
     message_frames: int = 10
     message_bytes_per_frame: int = 4
     wait_frames: int = 20
-    view_radius: int = 2
+    view_radius: int = 1
     min_room_size: int = 5
-    max_room_size: int = 8
+    max_room_size: int = 9
     message_len: int = 128
     message_capacity: int = 16
     message_range: int = 0  # 0: every agent hears every message; else a Chebyshev range in cells
@@ -187,6 +198,46 @@ class Params:
             allowed = ", ".join(f.name for f in dataclasses.fields(self))
             raise ValueError(f"unknown Params field(s) {unknown}; allowed: {allowed}")
         return dataclasses.replace(self, **changes)
+
+    def static(self) -> "Params":
+        """These params with the default costs: a key for caches of programs that take the costs as
+        arguments (two params with the same static part share one program)."""
+        defaults = Params(num_agents=self.num_agents, omniscient=self.omniscient)
+        return dataclasses.replace(self, **{f: getattr(defaults, f) for f in COST_FIELDS})
+
+
+_STATIC_FIELDS = tuple(f.name for f in dataclasses.fields(Params) if f.name not in COST_FIELDS)
+
+
+def _params_unflatten(static, costs) -> Params:
+    # No __post_init__: under jit and vmap the leaves are tracers, or the axis specs of `in_axes`.
+    p = object.__new__(Params)
+    for name, value in zip(_STATIC_FIELDS + COST_FIELDS, tuple(static) + tuple(costs)):
+        object.__setattr__(p, name, value)
+    return p
+
+
+jax.tree_util.register_pytree_with_keys(
+    Params,
+    lambda p: ([(jax.tree_util.GetAttrKey(f), getattr(p, f)) for f in COST_FIELDS],
+               tuple(getattr(p, f) for f in _STATIC_FIELDS)),
+    _params_unflatten,
+    flatten_func=lambda p: ([getattr(p, f) for f in COST_FIELDS], tuple(getattr(p, f) for f in _STATIC_FIELDS)),
+)
+
+
+def stack_params(variants: "list[Params]") -> Params:
+    """Params whose costs are int32 arrays with a leading axis, one entry per variant: the argument of a
+    `jax.vmap` over worlds (a cost sweep, or domain randomisation). The variants must share their static
+    part; each was validated when it was made."""
+    if not variants:
+        raise ValueError("stack_params: give at least one Params")
+    statics = {tuple(getattr(p, f) for f in _STATIC_FIELDS) for p in variants}
+    if len(statics) > 1:
+        raise ValueError(f"stack_params: the variants differ in static fields ({', '.join(_STATIC_FIELDS)}); "
+                         "only the costs may vary: " + ", ".join(COST_FIELDS))
+    costs = [np.asarray([getattr(p, f) for p in variants], np.int32) for f in COST_FIELDS]
+    return _params_unflatten(tuple(getattr(variants[0], f) for f in _STATIC_FIELDS), costs)
 
 
 class EpisodeSpec(NamedTuple):

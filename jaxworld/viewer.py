@@ -1,6 +1,6 @@
 """Top-down pictures of episodes, drawn with PIL from recorded states (off the hot path).
 
-    jaxworld render tw0-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif --png frames/
+    jaxworld render tw1-f04-p4024377-l0-enough-food --agents heuristic -o ep.gif --png frames/
 """
 
 from __future__ import annotations

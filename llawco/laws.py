@@ -3,7 +3,7 @@
     laws:
       - name: Prioritize Containers
         description: Fetch a container before collecting several targets, so one trip carries four.
-        provenance: [tw0-f03-..., ...]   # the episodes whose failures led to this law
+        provenance: [tw1-f03-..., ...]   # the episodes whose failures led to this law
 
 A law file that is missing, empty or malformed is an error, never a silent empty set.
 """

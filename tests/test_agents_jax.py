@@ -73,14 +73,13 @@ def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
 # Golden trajectories: exact outcomes of fixed episodes. A change here is a change of the world or of
 # the heuristic: bump WORLD_VERSION (jaxworld/types.py) and update these numbers in the same commit.
 GOLDEN = {
-    # episode id: (delivered, frames, decisions, invalid actions)
-    "tw0-f04-p4024377-l0-enough-food": (7, 3000, 40, 0),
-    "tw0-f04-p4024377-l0-enough-stuff": (9, 3000, 37, 0),
-    "tw0-f04-p4024377-l0-rare-food": (4, 3000, 39, 0),
-    "tw0-f04-p4024377-l0-rare-stuff": (8, 3000, 33, 0),
+    "tw1-f24-p4308819-l0-enough-food": (8, 3000, 36, 0),
+    "tw1-f24-p4308819-l0-enough-stuff": (4, 3000, 38, 0),
+    "tw1-f24-p4308819-l0-rare-food": (7, 3000, 33, 0),
+    "tw1-f24-p4308819-l0-rare-stuff": (4, 3000, 35, 0),
 }
 # sha256 of the final positions, deliveries and memories of all 24 tdw24-test episodes.
-GOLDEN_DIGEST = "19dbf9ba09608a5c9cb2fc925127761dc793d2ca83f834c11f85335024ae602c"
+GOLDEN_DIGEST = "117daad1b46ba922a940d637fc3eea79b5f4cbb84e830f57dd3b9f58b7c3a025"
 
 
 def test_golden_heuristic_trajectories(tdw24, results):

@@ -12,7 +12,7 @@ from conftest import PARAMS, jitted, one_spec
 from jaxworld import dynamics, episodes, messages
 from jaxworld import types as T
 
-EID = "tw0-f04-p0000007-l1-enough-food"
+EID = "tw1-f04-p0000007-l1-enough-food"
 S = T.Skill
 
 
@@ -344,11 +344,11 @@ def test_dynamics_match_the_pinned_world(test_ids):
         for x in jax.tree.leaves(leaf):
             digest.update(name.encode() + np.ascontiguousarray(x).astype(np.int64).tobytes())
     assert int(np.sum(final.msg_count)) > 0 and int(np.sum(final.invalid_actions)) > 0  # all paths ran
-    assert T.WORLD_VERSION == 0
+    assert T.WORLD_VERSION == 1
     assert digest.hexdigest() == PINNED_WORLD_DIGEST
 
 
-PINNED_WORLD_DIGEST = "c7d22d749ee9927c67eaa9ad895d5deb0235499ea66651225cdae334aebd8493"
+PINNED_WORLD_DIGEST = "f24c308a649f12b4438c2f4c2f4c2377296c1f83a1498c5130811569de7c3042"
 
 
 def test_rates_are_exact_from_integer_counts():

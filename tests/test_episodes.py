@@ -8,7 +8,7 @@ from jaxworld import types as T
 
 def test_id_round_trip():
     eid = episodes.episode_id(4, 7, 1, 1, 0)
-    assert eid == "tw0-f04-p0000007-l1-rare-food"
+    assert eid == "tw1-f04-p0000007-l1-rare-food"
     assert episodes.parse_id(eid) == (4, 7, 1, 1, 0)
 
 
@@ -17,8 +17,8 @@ def test_id_round_trip():
     [
         ("nonsense", "malformed episode id"),
         ("tw9-f04-p0000007-l1-rare-food", "world version 9"),
-        ("tw0-f99-p0000007-l1-rare-food", "family must be in [0, 39]"),
-        ("tw0-f04-p0000007-l1-many-food", "malformed"),
+        ("tw1-f99-p0000007-l1-rare-food", "family must be in [0, 39]"),
+        ("tw1-f04-p0000007-l1-many-food", "malformed"),
     ],
 )
 def test_bad_ids_are_explained(bad, fragment):

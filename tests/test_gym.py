@@ -5,6 +5,7 @@ from gymnasium.utils.env_checker import check_env
 
 import jaxworld  # registers the env
 from jaxworld import gym_env
+from jaxworld import types as T
 
 
 @pytest.fixture(scope="module")
@@ -17,8 +18,8 @@ def test_check_env_passes(env):
 
 
 def test_episode_by_menu_index_and_by_text(env):
-    obs, info = env.reset(seed=3, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
-    assert info["episode_id"] == "tw0-f04-p4024377-l0-enough-food"
+    obs, info = env.reset(seed=3, options={"episode_id": "tw1-f04-p4024377-l0-enough-food"})
+    assert info["episode_id"] == "tw1-f04-p4024377-l0-enough-food"
     assert obs["Alice"]["decide"] == 1 and "Available actions:" in obs["Alice"]["text"]
     assert env.observation_space.contains(obs)
     total = 0.0
@@ -83,7 +84,7 @@ def test_make_and_make_vec_without_importing_jaxworld_first():
 
 
 def test_action_mask_marks_the_menu_of_deciding_agents(env):
-    obs, _ = env.reset(seed=0, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
+    obs, _ = env.reset(seed=0, options={"episode_id": "tw1-f04-p4024377-l0-enough-food"})
     for _ in range(8):
         for a, name in enumerate(env.agents):
             o = obs[name]
@@ -102,7 +103,7 @@ def test_action_mask_marks_the_menu_of_deciding_agents(env):
 
 def test_message_text_arrives_as_written_utf8():
     env = gym_env.TransportEnv(split="tdw24-test", allow_message=True)
-    env.reset(seed=0, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
+    env.reset(seed=0, options={"episode_id": "tw1-f04-p4024377-l0-enough-food"})
     obs, *_ = env.step_text({"Alice": "send a message: Le café est dans la cuisine 🍞", "Bob": "A"})
     while not obs["Bob"]["decide"]:
         obs, *_ = env.step_text({})
@@ -127,12 +128,14 @@ def test_vector_env_info_has_metrics_and_make_vec_works():
         gym_env.TransportVectorEnv(0)
 
 
-def test_an_explore_under_way_is_not_reported_as_a_success(env):
-    obs, _ = env.reset(seed=0, options={"episode_id": "tw0-f04-p4024377-l0-enough-food"})
+def test_an_explore_under_way_is_not_reported_as_a_success():
+    # Quick moves, so that Bob's walk ends well before Alice's explore.
+    env = gym_env.TransportEnv(split="tdw24-test", params=T.Params(move_frames=2, explore_frames=200))
+    obs, _ = env.reset(seed=0, options={"episode_id": "tw1-f04-p4024377-l0-enough-food"})
     explore = next(i for i, o in enumerate(env.menus[0]) if o.command.skill == 2)
     go = next(i for i, o in enumerate(env.menus[1]) if o.command.skill == 1)  # Bob: a short walk
     obs, *_ = env.step(np.array([explore, go]))
-    assert not obs["Alice"]["decide"] and obs["Bob"]["decide"]  # Alice explores for 340 frames
+    assert not obs["Alice"]["decide"] and obs["Bob"]["decide"]  # Alice explores for 200 frames
     line = [ln for ln in obs["Alice"]["text"].splitlines() if "explore current room" in ln and "frame 0" in ln]
     assert line and "running" in line[0] and "success" not in line[0]
     while not obs["Alice"]["decide"]:

@@ -15,10 +15,11 @@ from agents.llm.base import BackendError
 from agents.llm.hf import HFBackend
 from agents.llm.scripted import ScriptedBackend
 from agents.serve import make_server
+from jaxworld import types as T
 from jaxworld.trace import SCHEMA, load_records
 from jaxworld.config import apply_overrides
 
-WORLD = {"max_frames": 600}  # short episodes: every harness test shares this world (one compile)
+WORLD = {"max_frames": 600, "move_frames": 6}  # short, quick episodes: every harness test shares this world (one compile)
 
 
 def smart(request):
@@ -64,7 +65,7 @@ def test_every_planner_end_to_end_with_scripted_backend(tmp_path, planner):
     for d in llm:
         if d["choice"]["letter"] is not None:
             assert f"{d['choice']['letter']}. {d['choice']['text']}" in d["menu"]
-    assert rec["world_version"] == 0 and rec["params"]["max_frames"] == WORLD["max_frames"]
+    assert rec["world_version"] == T.WORLD_VERSION and rec["params"]["max_frames"] == WORLD["max_frames"]
     jax_seat = [d for d in rec["decisions"] if d["agent"] == 1]
     assert jax_seat and all(d["choice"]["text"] and d["menu"] is None for d in jax_seat)
     if planner in ("roco", "coela", "commpartnr"):
@@ -109,7 +110,7 @@ class Flaky:
 def test_resume_after_backend_errors_equals_an_uninterrupted_run(tmp_path):
     ref = Harness(config(tmp_path, "react", episodes=4, output=str(tmp_path / "ref")), {"m": Flaky(None)}).run(False)
     cfg = config(tmp_path, "react", episodes=4, output=str(tmp_path / "run"))
-    first = Harness(cfg, {"m": Flaky(fail_at=15)}).run(progress=False)
+    first = Harness(cfg, {"m": Flaky(fail_at=6)}).run(progress=False)
     assert first["statuses"]["backend_error"] > 0
     again = Harness(cfg, {"m": Flaky(None)}).run(progress=False)
     assert again["statuses"]["backend_error"] == 0

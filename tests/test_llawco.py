@@ -66,7 +66,7 @@ def traces(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("traces"))
     cfg = {"name": "collect", "split": "tdw24-train", "episodes": 6, "batch_size": 6, "style": "compact",
            "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
-           "world": {"max_frames": 600}, "output": out}
+           "world": {"max_frames": 600, "move_frames": 6}, "output": out}
     Harness(cfg, {}).run(progress=False)
     return out
 
@@ -96,7 +96,7 @@ def test_stages_with_a_scripted_llm_analyst(tmp_path, traces):
         return next(v for k, v in answers.items() if text.rstrip().endswith(k))
 
     analyst = LLMAnalyst(ScriptedBackend(fn))
-    n = stages.analyze(traces, str(tmp_path / "reasons.jsonl"), analyst, tau=0.3)
+    n = stages.analyze(traces, str(tmp_path / "reasons.jsonl"), analyst, tau=0.5)
     assert n > 0
     rows = stages.read_jsonl(str(tmp_path / "reasons.jsonl"))
     assert rows[0]["reason"] == "Both robots explored the same room."
@@ -105,7 +105,7 @@ def test_stages_with_a_scripted_llm_analyst(tmp_path, traces):
         laws = stages.summarize(str(tmp_path / "reasons.jsonl"), str(tmp_path / "laws.yaml"), analyst, k=5)
     assert [l.name for l in laws] == ["Divide the Rooms", "Talk"]
     assert set(load_laws(str(tmp_path / "laws.yaml"))[0].provenance) == {r["episode_id"] for r in rows}
-    kept = stages.select(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), analyst, tau=0.3)
+    kept = stages.select(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), analyst, tau=0.5)
     assert kept >= 1
     counts = stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"),
                             str(tmp_path / "sft.jsonl"), analyst)
@@ -169,15 +169,15 @@ def test_whole_chain_on_a_tiny_config_and_resume(tmp_path, tiny_model):
 
     collect = {"name": "c", "split": "tdw24-train", "episodes": 6, "batch_size": 6, "style": "compact",
                "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
-               "world": {"max_frames": 600}}
+               "world": {"max_frames": 600, "move_frames": 6}}
     evaluate = {"name": "e", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
                 "agents": [{"planner": "llawco", "backend": "m"}, {"planner": "heuristic"}],
-                "backends": {"m": {"type": "hf", "model": tiny_model}}, "world": {"max_frames": 600},
+                "backends": {"m": {"type": "hf", "model": tiny_model}}, "world": {"max_frames": 600, "move_frames": 6},
                 "sampling": {"temperature": 0.0, "max_tokens": 8}}
     for name, data in (("collect.yaml", collect), ("eval.yaml", evaluate)):
         (tmp_path / name).write_text(yaml.safe_dump(data))
     pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "collect": {"config": str(tmp_path / "collect.yaml")},
-            "tau": 0.3, "k": 3, "analyst": {"kind": "rules", "max_break_rate": 1.0},
+            "tau": 0.5, "k": 3, "analyst": {"kind": "rules", "max_break_rate": 1.0},
             "sft": {"model": tiny_model, "max_steps": 2, "batch_size": 4, "max_length": 1024},
             "eval": {"config": str(tmp_path / "eval.yaml")}}
     (tmp_path / "pipe.yaml").write_text(yaml.safe_dump(pipe))
@@ -257,10 +257,10 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
 
     evaluate = {"name": "e", "split": "tdw24-test", "episodes": 3, "batch_size": 3, "style": "compact",
                 "agents": [{"planner": "llawco", "backend": "m"}, {"planner": "heuristic"}],
-                "backends": {"m": {"type": "scripted"}}, "world": {"max_frames": 400}}
+                "backends": {"m": {"type": "scripted"}}, "world": {"max_frames": 400, "move_frames": 6}}
     (tmp_path / "eval.yaml").write_text(yaml.safe_dump(evaluate))
     save_laws(str(tmp_path / "manual.yaml"), [Law("Prioritize Containers", "Fetch a container first.")])
-    pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "traces": traces, "tau": 0.3, "k": 5,
+    pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "traces": traces, "tau": 0.5, "k": 5,
             "analyst": {"kind": "rules", "max_break_rate": 1.0}, "manual_laws": str(tmp_path / "manual.yaml"),
             "eval": {"config": str(tmp_path / "eval.yaml")},
             "ablate": {"variants": ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws"],
@@ -354,7 +354,7 @@ def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
                 "agents": [{"planner": "react", "backend": "m", "options": {"constrained": True, "answers": "texts"}},
                            {"planner": "heuristic"}],
                 "backends": {"m": {"type": "hf", "model": "unused", "allowed_decoding": "greedy"}},
-                "world": {"max_frames": 300}, "sampling": {"temperature": 0.0}}
+                "world": {"max_frames": 300, "move_frames": 6}, "sampling": {"temperature": 0.0}}
     (tmp_path / "eval.yaml").write_text(yaml.safe_dump(evaluate))
     results = backbone.evaluate({**cfg, "eval": {"config": str(tmp_path / "eval.yaml")}}, model, str(tmp_path / "ev"))
     assert results["statuses"]["backend_error"] == 0

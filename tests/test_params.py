@@ -45,3 +45,89 @@ def test_overrides_parse_types_and_reject_bad_values():
         parse_overrides(["move_frames"])
     with pytest.raises(ValueError, match="view_radius must be an integer in"):
         parse_overrides(["view_radius=-1"])
+
+
+# --- costs as traced values --------------------------------------------------------------------------
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxworld import economy, episodes, generator, rollout  # noqa: E402
+
+
+def test_params_are_a_pytree_of_their_costs_with_a_static_rest():
+    p = T.Params(move_frames=15, num_agents=3)
+    leaves, tree = jax.tree.flatten(p)
+    assert leaves == [getattr(p, f) for f in T.COST_FIELDS]
+    assert jax.tree.unflatten(tree, leaves) == p
+    # Another cost: same tree structure (the jit cache key); another static field: a different one.
+    assert jax.tree.structure(p.replace(explore_frames=7)) == tree
+    assert jax.tree.structure(p.replace(message_len=64)) != tree
+    assert p.static() == T.Params(num_agents=3)
+
+
+def test_a_changed_cost_reuses_the_compiled_rollout_and_a_sweep_equals_world_by_world():
+    ids = episodes.split_ids("test", 6)
+    worlds = [T.Params(max_frames=400), T.Params(max_frames=400, move_frames=9, explore_frames=40, view_radius=2)]
+    first = rollout.run(ids, ("heuristic",), worlds[0], batch_size=6, shard=False)
+    compiled = rollout.run_batch._cache_size()
+    second = rollout.run(ids, ("heuristic",), worlds[1], batch_size=6, shard=False)
+    assert rollout.run_batch._cache_size() == compiled
+    swept = rollout.sweep(ids, ("heuristic",), worlds, batch_size=6)
+    for k in ("delivered", "frames", "decisions", "invalid_actions"):
+        np.testing.assert_array_equal(swept[k][0], first[k])
+        np.testing.assert_array_equal(swept[k][1], second[k])
+    assert not np.array_equal(first["decisions"], second["decisions"])  # the sweep did sweep
+
+
+def test_stacked_worlds_must_share_their_static_part():
+    with pytest.raises(ValueError, match="differ in static fields.*only the costs may vary: max_frames"):
+        T.stack_params([T.Params(), T.Params(message_len=64)])
+    with pytest.raises(ValueError, match="at least one"):
+        T.stack_params([])
+    s = T.stack_params([T.Params(), T.Params(move_frames=5)])
+    assert s.move_frames.tolist() == [T.Params().move_frames, 5] and s.num_agents == 2
+
+
+def test_the_economy_grid_takes_costs_only_and_names_them():
+    with pytest.raises(ValueError, match="'num_agents' is not a cost; allowed: max_frames"):
+        economy.sweep({"num_agents": [2, 3]}, count=2)
+    with pytest.raises(ValueError, match="at least one value for move_frames"):
+        economy.sweep({"move_frames": []}, count=2)
+
+
+def test_the_economy_grid_reports_every_world(tmp_path):
+    worlds = economy.sweep({"move_frames": [9, 17]}, count=4, params=T.Params(max_frames=300), batch_size=4)
+    assert [w["costs"] for w in worlds] == [{"move_frames": 9}, {"move_frames": 17}]
+    for w in worlds:
+        assert set(w["rows"]) == {"no_containers", "rare_vs_enough"} and w["rows"]["no_containers"]["n"] == 4
+        assert 0.0 <= w["heuristic"] <= 1.0 and 0.0 <= w["oracle"] <= 1.0
+    assert "| move_frames | heuristic | oracle |" in economy.sweep_markdown(worlds)
+
+
+# --- world v1 --------------------------------------------------------------------------------------
+
+def test_world_v0_ids_are_refused_naming_the_version():
+    with pytest.raises(ValueError, match="from world version 0; this is version 1"):
+        episodes.parse_id("tw0-f04-p0000007-l1-enough-food")
+
+
+def test_an_episode_and_its_rare_twin_differ_in_the_containers_only():
+    params = T.Params()
+    for eid in episodes.split_ids("test", 8):
+        enough = generator.generate(jax.tree.map(lambda x: x[0], episodes.specs([economy.with_setting(eid, "enough")])), params)
+        rare = generator.generate(jax.tree.map(lambda x: x[0], episodes.specs([economy.with_setting(eid, "rare")])), params)
+        t = slice(0, T.NUM_TARGETS)
+        for name in ("room_rect", "room_type", "bed_room", "bed_pos", "agent_pos", "agent_room"):
+            np.testing.assert_array_equal(getattr(enough, name), getattr(rare, name), err_msg=name)
+        for name in ("obj_pos", "obj_room", "obj_name", "obj_id"):
+            np.testing.assert_array_equal(getattr(enough, name)[t], getattr(rare, name)[t], err_msg=name)
+        assert int(enough.obj_valid.sum()) == T.NUM_TARGETS + 5 and int(rare.obj_valid.sum()) == T.NUM_TARGETS + 2
+        # The placement rules of v1: the Bedroom is the room farthest from the start, no target there, the
+        # targets in at most TARGET_ROOMS rooms, rare's containers in one room.
+        start = int(enough.agent_room[0])
+        dist = np.where(np.asarray(enough.room_valid), np.asarray(enough.room_dist[start]), -1)
+        assert dist[int(enough.bed_room)] == dist.max()
+        rooms = set(np.asarray(enough.obj_room[t]).tolist())
+        assert int(enough.bed_room) not in rooms and len(rooms) <= generator.TARGET_ROOMS
+        assert len(set(np.asarray(rare.obj_room)[T.NUM_TARGETS:T.NUM_TARGETS + 2].tolist())) == 1

@@ -13,7 +13,7 @@ from agents.llm.base import BackendError
 from agents.llm.scripted import ScriptedBackend, first_option
 from llawco.laws import Law, load_laws, save_laws
 
-WORLD = {"max_frames": 600}  # the harness tests' world: one compile shared
+WORLD = {"max_frames": 600, "move_frames": 6}  # the harness tests' world: one compile shared
 
 
 def _config(tmp_path, episodes=2, **extra):
@@ -90,12 +90,12 @@ def test_agents_eval_checks_its_output_before_running(tmp_path, capsys):
 
 def test_save_laws_is_atomic(tmp_path):
     path = str(tmp_path / "laws.yaml")
-    save_laws(path, [Law("Prioritize Containers", "Fetch a container first.", ("tw0-a",))])
+    save_laws(path, [Law("Prioritize Containers", "Fetch a container first.", ("tw1-a",))])
     before = open(path).read()
     with pytest.raises(yaml.YAMLError):  # fails while serialising: the old file must survive whole
         save_laws(path, [Law("Broken", object())])
     assert open(path).read() == before
-    assert load_laws(path)[0].provenance == ("tw0-a",)
+    assert load_laws(path)[0].provenance == ("tw1-a",)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["laws.yaml"]  # no temporary file left behind
 
 

@@ -78,7 +78,7 @@ def test_merge_refuses_folders_of_other_configs_and_missing_results(tmp_path, ca
 def test_eval_shard_flag_writes_the_shard_into_its_own_folder(tmp_path, capsys):
     path = tmp_path / "heuristic.yaml"
     path.write_text(yaml.safe_dump({"name": "h", "split": "tdw24-test", "episodes": 5, "batch_size": 2,
-                                    "agents": [{"planner": "heuristic"}], "world": {"max_frames": 600},
+                                    "agents": [{"planner": "heuristic"}], "world": {"max_frames": 600, "move_frames": 6},
                                     "output": str(tmp_path / "run")}))
     assert cli.main(["eval", "--config", str(path), "--shard", "1/2", "--quiet"]) == 0
     folder = tmp_path / "run" / "shard-1-of-2"

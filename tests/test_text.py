@@ -168,7 +168,7 @@ def test_render_full_sections_and_goal(hosts):
 def test_dialogue_is_rendered_with_sender(world):
     from conftest import one_spec
 
-    s = world["reset"](one_spec("tw0-f04-p4024377-l0-enough-food"))
+    s = world["reset"](one_spec("tw1-f04-p4024377-l0-enough-food"))
     act = dynamics.make_action(PARAMS, T.Skill.SEND_MESSAGE, text="I go to the kitchen")
     s = world["step_until_decision"](s, act)
     ep = H.HostBatch(s, PARAMS, batched=False).episode(0)
@@ -284,3 +284,17 @@ def test_bare_letter_fast_path_equals_the_rules():
     for menu in menus:
         for answer in answers + [o.letter for o in menu]:
             assert P.parse(menu, answer) == P._by_rules(menu, answer), (menu, answer)
+
+
+def test_a_failed_command_on_an_unseen_object_does_not_name_it():
+    """A JAX seat (or a raw gymnasium command) may name an object the agent has never seen; the history
+    line of that failed command must not reveal its name or id."""
+    spec = jax.tree.map(lambda x: x[0], episodes.specs(episodes.split_ids("test", 1)))
+    s = dynamics.reset(spec, PARAMS)
+    unseen = next(o for o in range(T.NUM_TARGETS) if not bool(s.mem_known[0, o]))
+    s = dynamics.step_until_decision(s, dynamics.make_action(PARAMS, T.Skill.GRASP_TARGET, unseen), PARAMS)
+    ep = H.HostBatch(jax.tree.map(lambda x: x[None], s), PARAMS).episode(0)
+    oid = f"({int(s.obj_id[unseen])})"
+    for style in R.STYLES:
+        text = R.render(ep, 0, PARAMS, M.build_menu(ep, 0), style)
+        assert oid not in text and "<an object I have not seen>" in text, style

@@ -15,7 +15,8 @@ from agents.llm.scripted import ScriptedBackend
 from jaxworld import cli, html_view
 from jaxworld.trace import load_records
 
-WORLD = {"max_frames": 600}  # the harness tests' world: one compile for both files
+WORLD = {"max_frames": 600, "move_frames": 6, "view_radius": 2}  # short episodes; the scripted agent walks
+# without exploring, so it sees what lies near its path (costs are traced: one program with the harness tests)
 TRICKY = "</script><b>bold?</b> café"  # markup and non-ASCII text from a model must show as written
 
 
@@ -102,7 +103,7 @@ def test_view_writes_an_index_and_self_contained_pages(llm_run, tmp_path, capsys
     one = tmp_path / "one.html"
     assert cli.main(["view", llm_run, recs[0].episode_id, "-o", str(one)]) == 0
     assert "all episodes" not in one.read_text()  # a lone page links to no index
-    assert cli.main(["view", llm_run, "tw0-f00-p0000000-l0-enough-food", "-o", str(one)]) == 2
+    assert cli.main(["view", llm_run, "tw1-f00-p0000000-l0-enough-food", "-o", str(one)]) == 2
     assert "is not in the traces of" in capsys.readouterr().err
     assert cli.main(["view", str(tmp_path / "empty"), "-o", str(one)]) == 2
     assert "no traces-*.jsonl" in capsys.readouterr().err

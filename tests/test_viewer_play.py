@@ -6,7 +6,7 @@ from conftest import PARAMS, one_spec
 from jaxworld import cli, dynamics, play, viewer
 from jaxworld import types as T
 
-EID = "tw0-f04-p4024377-l0-enough-food"
+EID = "tw1-f04-p4024377-l0-enough-food"
 
 
 def test_render_writes_gif_and_pngs(tmp_path, capsys):

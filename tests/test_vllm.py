@@ -104,7 +104,7 @@ def served(tmp_path_factory):
 def _config(tmp_path, **extra):
     cfg = {"name": "vllm", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
            "agents": [{"planner": "react", "backend": "m", "options": {"constrained": True}}, {"planner": "heuristic"}],
-           "world": {"max_frames": 600}, "output": str(tmp_path / "eval"),
+           "world": {"max_frames": 600, "move_frames": 6}, "output": str(tmp_path / "eval"),
            "sampling": {"temperature": 0.0, "max_tokens": 4}}
     cfg.update(extra)
     return cfg

@@ -1,7 +1,7 @@
 """The rule-based hierarchical planner (the paper's MHP row), in pure JAX. It never talks.
 
 A subgoal machine over what the agent believes: put a held target into a held container; go to the bed
-when nothing more fits or time runs short; early on fetch a container first; then the nearest known
+when nothing more fits or time runs short; early on fetch a container first (unless it is a detour); then the nearest known
 target; otherwise explore the current room, then the nearest room not yet explored.
 
 The same rules drive the oracle (:mod:`jaxworld.policies.oracle`), which sees the true state and avoids the
@@ -19,8 +19,10 @@ from jaxworld import types as T
 from jaxworld.generator import room_centre
 from jaxworld.observation import object_locations, true_mem_state
 
-# Fetch a container first while less than this share of the budget is spent.
+# Fetch a container first while less than this share of the budget is spent, and only when it is at
+# most CONTAINER_DETOUR cells farther than the nearest known target (any known one when none is known).
 CONTAINER_PHASE = 0.5
+CONTAINER_DETOUR = 6
 # Head for the bed when the remaining frames fall below this multiple of the estimated trip.
 RETURN_MARGIN = 1.3
 LATE_RETURN_MARGIN = 0.7  # the `return_late` habit's margin: too little for a slow trip
@@ -111,7 +113,10 @@ def decide(state: T.State, a, belief: Belief, params: T.Params, habits: "Habits 
     nearest_target, nearest_cont = jnp.argmin(target_dist), jnp.argmin(cont_dist)
     # 3. Early on, fetch a container first.
     early = state.frame < CONTAINER_PHASE * params.max_frames
-    want_cont = early & ~has_container & (free >= 1) & (jnp.sum(target_hand) <= 1) & (cont_dist[nearest_cont] < big)
+    near_enough = (target_dist[nearest_target] >= big) | (
+        cont_dist[nearest_cont] <= target_dist[nearest_target] + CONTAINER_DETOUR)
+    want_cont = (early & ~has_container & (free >= 1) & (jnp.sum(target_hand) <= 1)
+                 & (cont_dist[nearest_cont] < big) & near_enough)
     if habits is not None:
         want_cont &= ~habits.no_containers
     # 4. The nearest known target, if there is room for it.

@@ -113,9 +113,20 @@ def _history(st: StaticText, rec: list[int]) -> list[tuple[int, str, int]]:
             for i in range(HIST, HIST + 5 * rec[N_HIST], 5)]
 
 
-def _history_lines(st: StaticText, rec: list[int], full: bool, last: int) -> list[str]:
+# Outcomes of object commands that fail before the agent touches anything: the command may name an object
+# the agent has never seen (a JAX seat or a raw gymnasium command can), which its text must not reveal.
+_UNTOUCHED = frozenset(int(o) for o in (T.Outcome.UNKNOWN_OBJECT, T.Outcome.NOT_HOLDING, T.Outcome.WRONG_KIND,
+                                        T.Outcome.INVALID))
+_OBJECT_SKILLS = frozenset(int(k) for k in (T.Skill.GRASP_TARGET, T.Skill.GRASP_CONTAINER, T.Skill.PUT_IN))
+_UNSEEN_TEXT = {int(T.Skill.GRASP_TARGET): "go grasp target object <an object I have not seen>",
+                int(T.Skill.GRASP_CONTAINER): "go grasp container <an object I have not seen>",
+                int(T.Skill.PUT_IN): "put an object into a container I have not both seen"}
+
+
+def _history_lines(st: StaticText, rec: list[int], full: bool, last: int, known=None) -> list[str]:
     """The last `last` entries of _history as lines of the full or the compact style; the hot loop of a
-    prompt, so without the intermediate tuples and with f-strings (twice as fast as str.format)."""
+    prompt, so without the intermediate tuples and with f-strings (twice as fast as str.format).
+    `known()`: the agent's known-object mask, asked for only when a failed object command needs it."""
     texts = st.one_arg_texts or _fill_one_arg_texts(st)
     end = HIST + 5 * rec[N_HIST]
     out = []
@@ -123,6 +134,11 @@ def _history_lines(st: StaticText, rec: list[int], full: bool, last: int) -> lis
         skill, arg0 = rec[i + 1], rec[i + 2]
         table = texts.get(skill)
         text = table[arg0] if table is not None and 0 <= arg0 < len(table) else _command_text(st, skill, arg0, rec[i + 3])
+        if known is not None and skill in _OBJECT_SKILLS and rec[i + 4] in _UNTOUCHED:
+            mask = known()
+            named = [arg0] if skill != T.Skill.PUT_IN else [arg0, rec[i + 3]]
+            if any(not (0 <= o < len(mask)) or not mask[o] for o in named):
+                text = _UNSEEN_TEXT[skill]
         if full:
             out.append(f"frame {rec[i]}: {text} ({_OUTCOME_FULL[rec[i + 4]]})")
         else:
@@ -201,7 +217,7 @@ def _full_lines(ep: dict, a: int, params: T.Params) -> list[str]:
     talk = dialogue(ep, a, params) if msg_count else []
     lines += [f'{_name(s)} (frame {f}): "{t}"' for s, f, t in talk] or ["(none)"]
     lines += ["", "Previous actions:"]
-    lines += _history_lines(st, rec, True, T.HISTORY_LEN) or ["(none)"]
+    lines += _history_lines(st, rec, True, T.HISTORY_LEN, lambda: ep["mem_known"][a]) or ["(none)"]
     lines += ["", "Available actions:"]
     return lines
 
@@ -231,7 +247,7 @@ def _compact_lines(ep: dict, a: int, params: T.Params) -> list[str]:
                                         for r in st.valid_rooms if r != here]))
     talk = dialogue(ep, a, params, last=4) if msg_count else []
     lines.append("msgs: " + (" | ".join([f"{_name(s)}@{f}: {t}" for s, f, t in talk]) or "-"))
-    lines.append("acts: " + ("; ".join(_history_lines(st, rec, False, 5)) or "-"))
+    lines.append("acts: " + ("; ".join(_history_lines(st, rec, False, 5, lambda: ep["mem_known"][a])) or "-"))
     lines.append("options:")
     return lines
 
