@@ -28,6 +28,15 @@ def params():
     return PARAMS
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop the compiled programs after each test file. XLA:CPU maps the code of every executable it
+    keeps; over the whole suite in one process they exceeded the kernel's limit of memory maps
+    (vm.max_map_count, 65530 by default) and the compiler crashed at a random test."""
+    yield
+    jax.clear_caches()
+
+
 @functools.lru_cache(maxsize=None)
 def jitted(params: T.Params = PARAMS):
     """Compiled single-episode functions, shared by all tests (compiling is the slow part)."""
