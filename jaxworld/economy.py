@@ -40,6 +40,11 @@ def with_setting(eid: str, setting: str) -> str:
     return episodes.episode_id(family, floorplan, layout, T.CONTAINER_SETTINGS.index(setting), task)
 
 
+def _rare_and_enough(ids: list[str], rate):
+    """The heuristic's rates on the `rare` and the `enough` twin of each episode (`rate(ids, team)`)."""
+    return tuple(rate([with_setting(e, setting) for e in ids], ("heuristic",)) for setting in ("rare", "enough"))
+
+
 def economy(split: str = "test", count: int = 512, params: T.Params | None = None, batch_size: int = 512,
             habits: tuple[str, ...] = HABITS) -> dict:
     """The economy table's rows (see the module docstring) and the plain heuristic's mean rate."""
@@ -48,9 +53,7 @@ def economy(split: str = "test", count: int = 512, params: T.Params | None = Non
     rate = lambda ids_, team: rollout.run(ids_, team, params, batch_size=batch_size)["transport_rate"]  # noqa: E731
     plain = rate(ids, ("heuristic",))
     rows = {h: paired(rate(ids, (Population.only(h),)), plain) for h in habits}
-    enough = [with_setting(e, "enough") for e in ids]
-    rows["rare_vs_enough"] = paired(rate([with_setting(e, "rare") for e in ids], ("heuristic",)),
-                                    rate(enough, ("heuristic",)))
+    rows["rare_vs_enough"] = paired(*_rare_and_enough(ids, rate))
     return {"split": split, "world_version": T.WORLD_VERSION, "heuristic": float(plain.mean()), "rows": rows}
 
 
@@ -79,8 +82,7 @@ def sweep(grid: dict[str, list[int]], split: str = "test", count: int = 512, par
     rate = lambda ids_, team: rollout.sweep(ids_, team, worlds, batch_size)["transport_rate"]  # noqa: E731
     plain, oracle = rate(ids, ("heuristic",)), rate(ids, ("oracle",))
     no_containers = rate(ids, (Population.only("no_containers"),))
-    enough = rate([with_setting(e, "enough") for e in ids], ("heuristic",))
-    rare = rate([with_setting(e, "rare") for e in ids], ("heuristic",))
+    rare, enough = _rare_and_enough(ids, rate)
     return [{"costs": {n: getattr(w, n) for n in names}, "heuristic": float(plain[i].mean()),
              "oracle": float(oracle[i].mean()),
              "rows": {"no_containers": paired(no_containers[i], plain[i]), "rare_vs_enough": paired(rare[i], enough[i])}}

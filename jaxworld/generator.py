@@ -56,12 +56,6 @@ def _masked_choice(key: jax.Array, mask: jax.Array) -> jax.Array:
     return jax.random.categorical(key, jnp.where(mask, 0.0, -jnp.inf))
 
 
-def _masked_order(key: jax.Array, mask: jax.Array) -> jax.Array:
-    """A random order of indices with the True entries of `mask` first."""
-    u = jax.random.uniform(key, mask.shape)
-    return jnp.argsort(jnp.where(mask, u, 2.0 + u))
-
-
 def _geometry(key: jax.Array, family: jax.Array, params: T.Params):
     slot_room = jnp.asarray(FAMILY_SLOT_ROOM)[family]
     num_rooms = slot_room.max() + 1
