@@ -170,7 +170,7 @@ class Decider:
                 planner = self.planners[self.seat_of(a)]
                 staged = planner.has_message_stage(traces[e].count[a])
                 # Without a message stage the final menu is known now: render once.
-                menu, lines = build_menu_with_lines(ep, a, allow_message=not staged and planner.talks)
+                menu, lines = build_menu_with_lines(ep, a, allow_message=not staged and planner.menu_has_message())
                 pending.append(Pending(e, a, planner, ep, "", menu, lines, staged, None))
             for p in pending:
                 tr = traces[p.row]

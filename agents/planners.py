@@ -24,6 +24,7 @@ import string
 from importlib import metadata
 
 from agents.llm.base import Request, Sampling
+from jaxworld.text.menu import MESSAGE_PREFIX
 
 PROMPT_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "prompts")
 MAX_MESSAGE_CHARS = 300
@@ -94,8 +95,14 @@ class LLMPlanner:
     constrained: bool = False  # send the menu's answers as allowed answers (hf scoring, vLLM `choice`)
     answers: str = "letters"  # how an option is answered: its letter, or its text as the menu writes it
     talks: bool = False  # the menu has an open send-message option
+    # Fixed messages the planner may send: with `constrained`, each is an allowed answer beside the menu's
+    # (`send a message: TEXT`), so a scored model can talk without writing free text.
+    messages: tuple[str, ...] = ()
 
     def __post_init__(self):
+        self.messages = tuple(clean_message(str(m)) for m in self.messages)
+        if any(not m for m in self.messages):
+            raise ValueError("planner option messages: each message must be a non-empty text")
         if self.answers not in ANSWER_RULES:
             raise ValueError(f"planner option answers must be one of {', '.join(ANSWER_RULES)}, got {self.answers!r}")
         self._system = load_template(self.system_template, self.prompt_dir).safe_substitute()
@@ -107,10 +114,14 @@ class LLMPlanner:
         self._mark = next(chr(c) for c in range(0xE000, 0xF900) if chr(c) not in held)
 
     def allowed(self, menu) -> tuple[str, ...] | None:
-        """The allowed answers for a menu (None when unconstrained or the menu has an open message)."""
-        if not (self.constrained and menu) or any(o.open_message for o in menu):
+        """The allowed answers for a menu: its options, and the fixed messages when the planner has some
+        (None when unconstrained, or when the menu's open message takes free text)."""
+        if not (self.constrained and menu):
             return None
-        return tuple(o.letter if self.answers == "letters" else o.text for o in menu)
+        if any(o.open_message for o in menu) and not self.messages:
+            return None
+        options = tuple(o.letter if self.answers == "letters" else o.text for o in menu if not o.open_message)
+        return options + tuple(f"{MESSAGE_PREFIX} {m}" for m in self.messages)
 
     def system(self) -> str:
         return self._system.strip()
@@ -126,8 +137,9 @@ class LLMPlanner:
         """True when the message stage's text is sent as this decision's action (RoCo's dialogue)."""
         return False
 
-    def menu_has_message(self, d: Decision) -> bool:
-        return self.talks
+    def menu_has_message(self, d: Decision | None = None) -> bool:
+        """Whether the menu offers a send-message option (open, or the planner's fixed messages)."""
+        return self.talks or bool(self.messages)
 
     def user_prompt(self, observation: str, agent: int = 0) -> str:
         """The user turn of the action request (behaviour cloning writes its data with this very prompt).

@@ -83,9 +83,10 @@ def build_model(tokenizer, hidden: int = 128, layers: int = 4, heads: int = 4, m
 
 
 def make_tiny_model(out: str, episodes: int = 32, rounds: int = 30, vocab_size: int = 2048, hidden: int = 128,
-                    layers: int = 4, seed: int = 0) -> str:
-    """Build and save tokenizer + model under `out`; returns `out`."""
-    texts = world_corpus(episodes, rounds)
+                    layers: int = 4, seed: int = 0, extra_texts: tuple[str, ...] = ()) -> str:
+    """Build and save tokenizer + model under `out`; returns `out`. `extra_texts` join the tokenizer's
+    corpus (e.g. the law texts a law-guided planner reads, so that they cost few tokens)."""
+    texts = world_corpus(episodes, rounds) + list(extra_texts)
     tokenizer = build_tokenizer(texts, vocab_size)
     model = build_model(tokenizer, hidden, layers, seed=seed)
     os.makedirs(out, exist_ok=True)

@@ -11,6 +11,7 @@ import numpy as np
 from jaxworld import batch, dynamics, episodes
 from jaxworld import types as T
 from jaxworld.policies import Policy, get_policy, team_policy, with_oracle_seats
+from jaxworld.policies.population import HABITS, Population
 
 # Frames per decision round of run_episode. Under vmap a round lasts as long as its slowest episode, so a
 # bound keeps one long skill from holding the batch; results do not depend on it (BENCHMARKS.md, world throughput, on the round length).
@@ -89,6 +90,44 @@ def sweep(ids: list[str], agents: tuple[str, ...], worlds: list[T.Params], batch
     for lo in range(0, len(ids), batch_size):
         chunk = ids[lo : lo + batch_size]
         m = sweep_batch(episodes.specs(chunk), agents, stacked)
+        for k, v in m.items():
+            out.setdefault(k, []).append(np.asarray(v))
+    return dynamics.exact_metrics({k: np.concatenate(v, axis=1) for k, v in out.items()})
+
+
+@functools.partial(jax.jit, static_argnames=("agents", "population"))
+def mix_sweep_batch(specs: T.EpisodeSpec, agents: tuple, population: Population, rates: jax.Array,
+                    params: T.Params):
+    """Metrics [M, B] of every episode of `specs` for every habit mix of `rates` (float[M, len(HABITS)]):
+    the team's `population` entries play with each row of rates in turn, in one program."""
+
+    def one_mix(r):
+        policy = team_policy(agents, {population: population.policy(r)})
+        final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+        return jax.vmap(dynamics.metrics)(final)
+
+    return jax.vmap(one_mix)(rates)
+
+
+def mix_sweep(ids: list[str], agents: tuple, population: Population, mixes: list[dict[str, float]],
+              params: T.Params = T.Params(), batch_size: int = 256):
+    """Per-mix, per-episode metrics ([len(mixes), len(ids)] numpy arrays) of the team `agents`, whose
+    `population` entries play each habit mix (habit -> prevalence; habits not named are off) in turn.
+    The mixes share the population's draw (its seed): an episode's agents are paired across mixes, and a
+    habit an agent has at prevalence p it keeps at any prevalence above p. One compiled program for any
+    number of mixes of the same count."""
+    agents = tuple(agents)
+    if population not in agents:
+        raise ValueError("mix_sweep: the population must be one of the team's entries")
+    for name in agents:
+        get_policy(name)
+    for mix in mixes:
+        Population.of(**mix)  # names and ranges checked, with the population's own errors
+    rates = np.asarray([[float(m.get(h, 0.0)) for h in HABITS] for m in mixes], np.float32)
+    params = with_oracle_seats(params, agents)
+    out: dict[str, list[np.ndarray]] = {}
+    for lo in range(0, len(ids), batch_size):
+        m = mix_sweep_batch(episodes.specs(ids[lo: lo + batch_size]), agents, population, rates, params)
         for k, v in m.items():
             out.setdefault(k, []).append(np.asarray(v))
     return dynamics.exact_metrics({k: np.concatenate(v, axis=1) for k, v in out.items()})

@@ -30,12 +30,17 @@ from jaxworld.report import mean_ci
 from jaxworld.trace import UNSCORED
 from llawco import pipeline
 from llawco import studies as S
+from agents.planners import LLMPlanner
+from agents.results import git_revision
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
 from llawco.traces import load_records
 from llawco.sections import VARIANTS, AblateConfig
 
-METRICS = (("transport_rate", "Comp."), ("success", "Succ."))
+# (metric, column, decimals): the rates first (plotted, differenced to Full), then the counts per episode.
+METRICS = (("transport_rate", "Comp.", 3), ("success", "Succ.", 3), ("decisions", "Steps", 1),
+           ("messages", "Talk", 2), ("invalid_actions", "Invalid", 2))
+RATES = METRICS[:2]
 
 
 def ablate_config(cfg: dict) -> dict:
@@ -67,7 +72,8 @@ def variant_configs(cfg: dict) -> dict[str, tuple[str, dict]]:
     base = copy.deepcopy(cfg)
     base["ablate"] = None
     p = pipeline.paths(cfg)
-    shared = {"traces": cfg["traces"] or p["traces"], "collect": None,
+    # The collect section stays (a population row plays its seat) but never runs: the traces are given.
+    shared = {"traces": cfg["traces"] or p["traces"], "collect": cfg.get("collect"),
               "sft_cache": cfg.get("sft_cache") or os.path.join(spec["output"], "sft-cache")}
     if cfg.get("backbone"):
         shared["backbone"] = {**cfg["backbone"], "dir": p["backbone"], "eval": None}
@@ -96,8 +102,26 @@ def variant_configs(cfg: dict) -> dict[str, tuple[str, dict]]:
         else:
             out[key] = (f"K = {k}", derive(key, {"k": k}))
     for s in spec["seeds"]:
-        out[f"seed{s}"] = (f"Full, law seed {s}", derive(f"seed{s}", {"law_seed": s}))
+        out[f"seed{s}"] = (f"Full, seed {s}", derive(f"seed{s}", seed_changes(cfg, s)))
     return out
+
+
+def seed_changes(cfg: dict, seed: int) -> dict:
+    """What a seed changes in Full: a complete run. The law-induction subsample and the SFT seed always;
+    when the pipeline collects from a behaviour population, also the population's draw (its own traces,
+    collected into the seed's run folder). The backbone stays the one every row shares."""
+    changes: dict = {"law_seed": seed}
+    if cfg.get("sft"):
+        changes["sft"] = {**cfg["sft"], "seed": seed}
+    if cfg.get("collect") and not cfg.get("traces"):
+        from agents.config import load_config
+
+        collect_cfg = load_config(cfg["collect"]["config"], cfg["collect"].get("overrides", []))
+        seats = [i for i, a in enumerate(collect_cfg["agents"]) if a["planner"] == "population"]
+        if seats:
+            extra = [f"agents.{i}.options.seed={seed}" for i in seats]
+            changes.update(traces=None, collect={**cfg["collect"], "overrides": list(cfg["collect"].get("overrides", [])) + extra})
+    return changes
 
 
 def _episodes(eval_dir: str) -> tuple[dict[str, dict], int]:
@@ -115,14 +139,14 @@ def summarize(rows: dict[str, dict[str, dict]], reference: str = "full") -> dict
     out = {}
     for key, eps in rows.items():
         stats = {}
-        for metric, _ in METRICS:
-            values = [float(e[metric]) for e in eps.values()]
+        for metric, _, _ in METRICS:
+            values = [float(e.get(metric, 0)) for e in eps.values()]
             mean, ci = mean_ci(values)
             entry = {"mean": mean, "ci95": ci, "n": len(values), "diff": None, "diff_ci95": None}
             if ref is not None and key != reference:
                 shared = sorted(eps.keys() & ref.keys())
                 if shared:
-                    d, dci = mean_ci([float(eps[e][metric]) - float(ref[e][metric]) for e in shared])
+                    d, dci = mean_ci([float(eps[e].get(metric, 0)) - float(ref[e].get(metric, 0)) for e in shared])
                     entry.update(diff=d, diff_ci95=dci, paired=len(shared))
             stats[metric] = entry
         out[key] = stats
@@ -132,16 +156,16 @@ def summarize(rows: dict[str, dict[str, dict]], reference: str = "full") -> dict
 def markdown(summary: dict[str, dict], labels: dict[str, str], asked: dict[str, int] | None = None) -> str:
     """The ablation table; `asked`: episodes each variant asked for (n reads "22 of 24" when some are
     unscored)."""
-    head = "| Variant | n | " + " | ".join(f"{t}" for _, t in METRICS) + " | " + \
-           " | ".join(f"Δ{t} vs Full" for _, t in METRICS) + " |"
-    lines = [head, "|" + "---|" * (2 + 2 * len(METRICS))]
+    head = "| Variant | n | " + " | ".join(f"{t}" for _, t, _ in METRICS) + " | " + \
+           " | ".join(f"Δ{t} vs Full" for _, t, _ in RATES) + " |"
+    lines = [head, "|" + "---|" * (2 + len(METRICS) + len(RATES))]
     for key, stats in summary.items():
         n = stats[METRICS[0][0]]["n"]
         of = (asked or {}).get(key, n)
         cells = [labels.get(key, key), str(n) if of == n else f"{n} of {of}"]
-        cells += [f"{stats[m]['mean']:.3f} ± {stats[m]['ci95']:.3f}" for m, _ in METRICS]
+        cells += [f"{stats[m]['mean']:.{p}f} ± {stats[m]['ci95']:.{p}f}" for m, _, p in METRICS]
         cells += ["—" if stats[m]["diff"] is None else f"{stats[m]['diff']:+.3f} ± {stats[m]['diff_ci95']:.3f}"
-                  for m, _ in METRICS]
+                  for m, _, _ in RATES]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -158,7 +182,7 @@ def plot(summary: dict[str, dict], labels: dict[str, str], k_keys: list[tuple[in
     if keys:
         fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(keys) + 2), 4))
         x = np.arange(len(keys))
-        for i, (metric, title) in enumerate(METRICS):
+        for i, (metric, title, _) in enumerate(RATES):
             ax.bar(x + (i - 0.5) * 0.38, [summary[k][metric]["mean"] for k in keys], 0.38,
                    yerr=[summary[k][metric]["ci95"] for k in keys], capsize=3, label=title)
         ax.set_xticks(x, [labels[k] for k in keys], rotation=30, ha="right")
@@ -167,7 +191,7 @@ def plot(summary: dict[str, dict], labels: dict[str, str], k_keys: list[tuple[in
     if k_keys:
         fig, ax = plt.subplots(figsize=(5, 3.5))
         ks = [k for k, _ in k_keys]
-        for metric, title in METRICS:
+        for metric, title, _ in RATES:
             means = np.array([summary[key][metric]["mean"] for _, key in k_keys])
             cis = np.array([summary[key][metric]["ci95"] for _, key in k_keys])
             ax.plot(ks, means, marker="o", label=title)
@@ -229,8 +253,10 @@ def _intervention(cfg: dict, queries: int, backends=None) -> dict:
     result = {"episode_id": first.episode_id, "law": target,
               "by": replaced[[l.name for l in laws].index(target)].name}
     menu = S.options_from_lines(d.menu)
-    for name, law_set in (("original", laws), ("replaced", replaced)):
-        planner = LLawCoPlanner(law_set=law_set, sampling=sampling, **options)
+    conditions = (("no_laws", [], LLMPlanner(sampling=sampling, **options)),  # the baseline: no law in the prompt
+                  ("original", laws, LLawCoPlanner(law_set=laws, sampling=sampling, **options)),
+                  ("replaced", replaced, LLawCoPlanner(law_set=replaced, sampling=sampling, **options)))
+    for name, law_set, planner in conditions:
         r = S.intervention(backend, law_set, d.prompt, menu, queries, sampling, planner=planner)
         result[name] = {"actions": r.actions, "cited": r.cited}
     return result
@@ -250,23 +276,53 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
         rows[key], asked[key] = _episodes(pipeline.paths(vcfg)["eval"])
         labels[key] = label
     summary = summarize(rows)
+    seeded = [k for k in configs if k == "full" or k.startswith("seed")]
     k_keys = sorted((int(key[1:]), key) for key in configs if key.startswith("k") and key[1:].isdigit())
     table = markdown(summary, labels, asked)
     pngs = plot(summary, labels, k_keys, spec["output"])
     extra = studies(cfg, configs, spec["study_queries"], backends)
-    results = {"name": cfg["name"], "variants": {k: {"label": labels[k], "run_dir": configs[k][1]["run_dir"],
+    if len(seeded) > 1:  # Full and its seeds: complete runs (population draw, law subsample, SFT seed)
+        means = [summary[k]["transport_rate"]["mean"] for k in seeded]
+        extra["seeds"] = {"runs": seeded, "means": means, "mean": float(np.mean(means)),
+                          "std": float(np.std(means, ddof=1))}
+    results = {"name": cfg["name"], "git_revision": git_revision(), "config_hash": config_hash(cfg),
+               "variants": {k: {"label": labels[k], "run_dir": configs[k][1]["run_dir"],
                                                      "eval": pipeline.paths(configs[k][1])["eval"],
                                                      "seconds": timing[k], "asked": asked[k],
                                                      **summary[k]} for k in configs},
                "plots": pngs, "studies": extra}
     write_text_atomic(os.path.join(spec["output"], "ablations.json"), json.dumps(results, indent=1, default=str))
-    write_text_atomic(os.path.join(spec["output"], "ablations.md"), report_markdown(cfg["name"], table, extra))
+    write_text_atomic(os.path.join(spec["output"], "ablations.md"),
+                      report_markdown(cfg["name"], table, extra, results["git_revision"], results["config_hash"]))
     results["table"] = table
     return results
 
 
-def report_markdown(name: str, table: str, extra: dict) -> str:
-    parts = [f"# Ablations: {name}\n", table, ""]
+def config_hash(cfg: dict) -> str:
+    """A short hash of the pipeline config's settings, the same in any checkout (paths the config
+    resolved are taken relative to the working directory)."""
+    import hashlib
+
+    here = os.getcwd() + os.sep
+
+    def rel(v):
+        if isinstance(v, str) and v.startswith(here):
+            return v[len(here):]
+        if isinstance(v, dict):
+            return {k: rel(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [rel(x) for x in v]
+        return v
+
+    return hashlib.sha256(json.dumps(rel(cfg), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def report_markdown(name: str, table: str, extra: dict, revision: str | None = None,
+                    cfg_hash: str | None = None) -> str:
+    parts = [f"# Ablations: {name}\n"]
+    if revision or cfg_hash:
+        parts += [f"Made by git revision `{revision}`, config hash `{cfg_hash}`.\n"]
+    parts += [table, ""]
     if "law_sets" in extra:
         parts += ["## Law stability across induction seeds\n", extra["law_sets"], "",
                   "First-step action agreement on the test episodes:", ""]
@@ -278,8 +334,16 @@ def report_markdown(name: str, table: str, extra: dict) -> str:
     if "intervention" in extra:
         iv = extra["intervention"]
         parts += [f"## Intervention: {iv['law']!r} replaced by {iv['by']!r} "
-                  f"(first state of {iv['episode_id']})\n", "| Action | original | replaced |", "|---|---|---|"]
-        actions = sorted(set(iv["original"]["actions"]) | set(iv["replaced"]["actions"]))
-        parts += [f"| {a} | {iv['original']['actions'].get(a, 0)} | {iv['replaced']['actions'].get(a, 0)} |"
+                  f"(first state of {iv['episode_id']})\n", "| Action | no laws | original | replaced |",
+                  "|---|---|---|---|"]
+        conds = [c for c in ("no_laws", "original", "replaced") if c in iv]
+        actions = sorted(set().union(*(iv[c]["actions"] for c in conds)))
+        parts += ["| " + " | ".join([a] + [str(iv[c]["actions"].get(a, 0)) if c in iv else "—"
+                                           for c in ("no_laws", "original", "replaced")]) + " |"
                   for a in actions] + [""]
+    if "seeds" in extra:
+        sd = extra["seeds"]
+        parts += ["## Complete runs across seeds\n",
+                  f"Comp. over {len(sd['runs'])} complete runs ({', '.join(sd['runs'])}): "
+                  f"mean {sd['mean']:.3f}, std {sd['std']:.3f}.", ""]
     return "\n".join(parts)

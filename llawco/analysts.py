@@ -12,8 +12,10 @@ from __future__ import annotations
 import collections
 import dataclasses
 import re
+import statistics
 
 from agents.llm.base import Request, Sampling
+from jaxworld import types as T
 from jaxworld.trace import EpisodeRecord
 from agents.planners import load_template
 from llawco.laws import Law, laws_text, parse_laws
@@ -60,10 +62,12 @@ class LLMAnalyst:
         verdict = bool(first) and first[0].strip(".,:;").lower() == "yes"
         return verdict, " ".join(answer.split())[:MAX_REASON_CHARS]
 
-    def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0) -> str:
+    def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0,
+                thought: str = "") -> str:
+        """A law-citing thought for a step, given the thought the agent wrote then (or `(none)`)."""
         s = dataclasses.replace(self.sampling, temperature=self.sampling.temperature if attempt == 0 else 0.7)
         user = self.t_reflect.safe_substitute(history=history, observation=observation, action=action,
-                                              laws=laws_text(laws))
+                                              laws=laws_text(laws), thought=thought.strip() or "(none)")
         r = Request.chat([{"role": "user", "content": user}], s, seed=attempt)
         return " ".join(self.backend.generate([r])[0].text.split())[:MAX_REASON_CHARS]
 
@@ -71,68 +75,71 @@ class LLMAnalyst:
 # Failure patterns the rules analyst detects, each with the law it leads to (our own words).
 RULE_LAWS = {
     "same_object": ("Split the Targets",
-                    "Do not go for an object your partner is already fetching; tell your partner what you "
-                    "take and pick different targets."),
+                    "Do not go for an object your partner is already fetching; pick different targets."),
     "redundant_explore": ("Divide the Rooms",
-                          "Do not explore a room your partner has already explored; split the rooms between you."),
-    "small_trips": ("Carry Full Loads",
-                    "Go to the bed only when both hands are full or a container is full, unless time is short."),
-    "no_container": ("Prioritize Containers",
-                     "Fetch a container early; with a container one trip carries four targets instead of two."),
-    "left_in_hand": ("Deliver Before Time Runs Out",
-                     "Watch the frame budget and head for the bed while there is still time to deliver what "
-                     "you hold."),
-    "invalid": ("Check Before Acting",
-                "Only choose actions that can start now: free hands to grasp, both object and container in hand "
-                "to put in, something held to transport."),
-    "idle": ("Keep Moving",
-             "Do not wait or repeat actions that change nothing; explore an unexplored room instead."),
-    "chatter": ("Talk When Necessary",
-                "Send a message only when it changes what your partner should do: your plan, what you found, "
-                "what you will not do."),
+                          "Do not explore a room your partner has explored; split the rooms between you."),
+    "re_explore": ("Remember Explored Rooms", "Do not explore a room you have already explored."),
+    "wander": ("Go Where the Work Is", "Do not walk into rooms you have fully seen when they hold nothing to fetch."),
+    "small_trips": ("Carry Full Loads", "Go to the bed only with full hands or a full container, unless time is short."),
+    "no_container": ("Prioritize Containers", "Fetch a container early: one trip then carries four targets."),
+    "left_in_hand": ("Deliver Before Time Runs Out", "Head for the bed while there is still time to deliver."),
+    "invalid": ("Check Before Acting", "Only choose actions that can start now."),
+    "idle": ("Keep Moving", "Do not wait; explore an unexplored room instead."),
+    "chatter": ("Talk When Necessary", "Send a message only when it changes your partner's plan."),
 }
-_SKILL_TO_PATTERN = {
-    "grasp_target": "same_object", "grasp_container": "no_container", "explore": "redundant_explore",
-    "go_to": "redundant_explore", "transport": "small_trips", "put_in": "small_trips",
-    "send_message": "chatter", "wait": "idle",
+PATTERNS = tuple(RULE_LAWS)
+# Which laws bear on a skill, in order: a step cites the first whose law is in the set (else none).
+_SKILL_PATTERNS = {
+    "grasp_container": ("no_container",), "grasp_target": ("same_object", "no_container"),
+    "explore": ("redundant_explore", "re_explore"), "go_to": ("wander", "redundant_explore"),
+    "transport": ("small_trips", "left_in_hand"), "put_in": ("no_container", "small_trips"),
+    "send_message": ("chatter", "redundant_explore"), "wait": ("idle",),
 }
 _INVALID_RESULTS = {"hands_full", "unknown_object", "not_holding", "container_full", "wrong_kind",
                     "nothing_to_transport", "already_delivered", "invalid"}
 
 
-def detect_patterns(rec: EpisodeRecord) -> collections.Counter:
-    """Counts of each failure pattern in an episode record."""
+def detect_patterns(rec: EpisodeRecord, agents: tuple[int, ...] | None = None) -> collections.Counter:
+    """Counts of each failure pattern that the agents `agents` (None: every agent) show in an episode
+    record: what they did, not what their partner did (a partner's slip is not theirs to learn from)."""
+    watched = set(rec.agents() if agents is None else agents)
     found = collections.Counter()
-    decisions = rec.decisions
-    grasps = collections.defaultdict(set)
-    explored = collections.defaultdict(set)
     late = _late_frame(rec)
-    for d in decisions:
-        cmd, truth, result = d.command, d.truth, d.result
-        if cmd.skill in ("grasp_target", "grasp_container"):
-            grasps[cmd.arg0].add(d.agent)
-        if result == "partner_holds":
-            found["same_object"] += 1
-        if cmd.skill == "explore" and "room" in truth:
-            explored[truth["room"]].add(d.agent)
-        if cmd.skill == "transport" and truth.get("carrying", 4) < 4 and d.frame < late:
-            found["small_trips"] += 1
-        if result in _INVALID_RESULTS or d.fallback:
-            found["invalid"] += 1
-        if cmd.skill == "wait":
-            found["idle"] += 1
-    found["same_object"] += sum(1 for agents in grasps.values() if len(agents) > 1)
-    found["redundant_explore"] += sum(1 for agents in explored.values() if len(agents) > 1)
-    if not any(d.command.skill == "grasp_container" for d in decisions):
-        found["no_container"] += 1
-    last = {}
-    for d in decisions:
-        last[d.agent] = d
-    if any(d.truth.get("carrying", 0) > 0 and d.command.skill != "transport" for d in last.values()):
-        found["left_in_hand"] += 1
-    messages = sum(1 for d in decisions if d.command.skill == "send_message")
-    if messages > 4:
-        found["chatter"] += messages - 4
+    grasps = collections.defaultdict(set)
+    explorers = collections.defaultdict(set)
+    for d in rec.decisions:
+        if d.command.skill in ("grasp_target", "grasp_container"):
+            grasps[d.command.arg0].add(d.agent)
+        if d.command.skill == "explore" and "room" in d.truth:
+            explorers[d.truth["room"]].add(d.agent)
+    for a in sorted(watched):
+        mine = rec.of(a)
+        explored_before: set[int] = set()
+        messages = 0
+        for d in mine:
+            cmd, truth, result = d.command, d.truth, d.result
+            if result in ("partner_holds", "object_gone"):
+                found["same_object"] += 1
+            if cmd.skill == "explore" and "room" in truth:
+                found["re_explore"] += truth["room"] in explored_before
+                if truth["room"] not in explored_before and len(explorers[truth["room"]]) > 1:
+                    found["redundant_explore"] += 1
+                explored_before.add(truth["room"])
+            if cmd.skill == "go_to" and cmd.arg0 in explored_before:
+                found["wander"] += 1
+            if cmd.skill == "transport" and truth.get("carrying", 4) < 4 and d.frame < late:
+                found["small_trips"] += 1
+            if result in _INVALID_RESULTS or d.fallback:
+                found["invalid"] += 1
+            if cmd.skill == "wait":
+                found["idle"] += 1
+            messages += cmd.skill == "send_message"
+        found["same_object"] += sum(1 for who in grasps.values() if a in who and len(who) > 1)
+        if not any(d.command.skill == "grasp_container" for d in mine):
+            found["no_container"] += 1
+        if mine and mine[-1].truth.get("carrying", 0) > 0 and mine[-1].command.skill != "transport":
+            found["left_in_hand"] += 1
+        found["chatter"] += max(0, messages - 1)  # one message (a plan, a division) is worth its frames
     return +found
 
 
@@ -143,52 +150,114 @@ def _late_frame(rec: EpisodeRecord) -> int:
 
 
 _REASON_TEXT = {
-    "same_object": "the agents went for the same objects ({n} times), so one of them wasted the trip",
-    "redundant_explore": "both agents explored the same rooms ({n} rooms)",
-    "small_trips": "they went to the bed with less than a full load ({n} trips)",
-    "no_container": "nobody used a container, so every trip carried at most two targets",
-    "left_in_hand": "targets were still in hand when time ran out",
-    "invalid": "{n} actions could not start (wrong hands or unknown objects)",
-    "idle": "agents waited or idled ({n} times)",
-    "chatter": "many messages were sent ({n} more than useful) and cost frames",
+    "same_object": "went for objects the partner was already fetching ({n} times)",
+    "redundant_explore": "explored rooms the partner also explored ({n} rooms)",
+    "re_explore": "explored rooms it had already explored ({n} times)",
+    "wander": "walked into rooms it had fully seen ({n} times)",
+    "small_trips": "went to the bed with less than a full load ({n} trips)",
+    "no_container": "never used a container, so every trip carried at most two targets",
+    "left_in_hand": "still held targets when time ran out",
+    "invalid": "chose actions that could not start ({n} times)",
+    "idle": "waited ({n} times)",
+    "chatter": "sent messages that changed nothing ({n} of them)",
 }
-
-
 _REASON_PATTERNS = {p: re.compile(re.escape(t).replace(re.escape("{n}"), r"\d+")) for p, t in _REASON_TEXT.items()}
+RANKS = ("count", "lift")
+
+
+@dataclasses.dataclass
+class PatternStats:
+    """What the rules analyst learns from the whole collection before it judges one episode: each pattern's
+    median count over the episodes (a pattern counts in an episode only above it), and in how many failed
+    and successful episodes each pattern is above its median."""
+
+    median: dict[str, float]
+    failed: dict[str, int]
+    successful: dict[str, int]
+    failed_episodes: int
+    successful_episodes: int
+
+    def lift(self, pattern: str) -> float:
+        """How much more often the pattern shows in failed episodes than in successful ones (add-one
+        smoothed shares, so a pattern never seen in successes has a finite lift)."""
+        f = (self.failed.get(pattern, 0) + 1) / (self.failed_episodes + 2)
+        s = (self.successful.get(pattern, 0) + 1) / (self.successful_episodes + 2)
+        return f / s
 
 
 @dataclasses.dataclass
 class RulesAnalyst:
     """Deterministic analyst from simulator ground truth.
 
-    `max_break_rate`: an episode counts as law-aligned while its breaks of the laws stay at or below this
-    share of its decisions (every real team slips now and then; zero tolerance keeps nothing).
+    It watches the reflected agents only (`agents`; None: every agent). Before judging it is fitted to the
+    collection (`fit`): a pattern counts in an episode only when its count is above the pattern's median
+    over the collection, so what every episode does (the partner's and the world's normal friction) is no
+    cause. A failure reason names every such pattern; an episode with none gets no reason.
+
+    `rank`: laws by the number of failed episodes that show the pattern (`count`, the paper's arm) or by
+    how much more failed than successful episodes show it (`lift`).
+    `max_breaks`: how many laws an aligned episode may break (a law is broken when its pattern counts).
+    `thoughts`: `short` (`<law> | <state fact>`, learnable by a small model) or `full` (the law's text too).
     """
 
-    max_break_rate: float = 0.15
-    thoughts: str = "full"  # full: the law's name and description; short: its name and the action (small models)
+    agents: tuple[int, ...] | None = None
+    rank: str = "count"
+    max_breaks: int = 0
+    thoughts: str = "short"
 
     def __post_init__(self):
         if self.thoughts not in ("full", "short"):
             raise ValueError(f"analyst option thoughts must be full or short, got {self.thoughts!r}")
+        if self.rank not in RANKS:
+            raise ValueError(f"analyst option rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
+        if not isinstance(self.max_breaks, int) or self.max_breaks < 0:
+            raise ValueError(f"analyst option max_breaks must be an integer >= 0, got {self.max_breaks!r}")
+        self.agents = None if self.agents is None else tuple(self.agents)
+        self.stats: PatternStats | None = None
 
-    def failure_reason(self, rec: EpisodeRecord) -> str:
-        found = detect_patterns(rec)
-        if not found:
-            return "The team ran out of time without a clear coordination error; exploration was too slow."
-        top = [p for p, _ in found.most_common(3)]
-        parts = [_REASON_TEXT[p].format(n=found[p]) for p in top]
-        return ("The episode failed because " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+    def fit(self, records: list[EpisodeRecord], tau: float) -> PatternStats:
+        """Learn the pattern medians and the failed / successful counts from the whole collection."""
+        counts = [detect_patterns(r, self.agents) for r in records]
+        median = {p: float(statistics.median([c.get(p, 0) for c in counts] or [0])) for p in PATTERNS}
+        failed, successful = collections.Counter(), collections.Counter()
+        n_failed = 0
+        for r, c in zip(records, counts):
+            bad = float(r.metrics["transport_rate"]) < tau
+            n_failed += bad
+            for p in PATTERNS:
+                if c.get(p, 0) > median[p]:
+                    (failed if bad else successful)[p] += 1
+        self.stats = PatternStats(median, dict(failed), dict(successful), n_failed, len(records) - n_failed)
+        return self.stats
 
-    def success_lesson(self, rec: EpisodeRecord) -> str:
-        found = detect_patterns(rec)
-        if not found:
-            return "The team succeeded without a coordination error."
-        parts = [_REASON_TEXT[p].format(n=found[p]) for p, _ in found.most_common(3)]
-        return ("The team succeeded, but " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+    def _salient(self, rec: EpisodeRecord) -> list[tuple[str, int]]:
+        """(pattern, count) of the patterns above their median, most frequent first."""
+        if self.stats is None:
+            raise ValueError("the rules analyst must be fitted to the collection first (RulesAnalyst.fit)")
+        found = detect_patterns(rec, self.agents)
+        above = [(p, found[p]) for p in PATTERNS if found.get(p, 0) > self.stats.median[p]]
+        return sorted(above, key=lambda pn: (-pn[1], PATTERNS.index(pn[0])))
+
+    def _who(self) -> str:
+        return "the agents" if self.agents is None or len(self.agents) != 1 else T.AGENT_NAMES[self.agents[0]]
+
+    def failure_reason(self, rec: EpisodeRecord) -> str | None:
+        salient = self._salient(rec)
+        if not salient:
+            return None
+        parts = [_REASON_TEXT[p].format(n=n) for p, n in salient]
+        return (f"The episode failed because {self._who()} " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+
+    def success_lesson(self, rec: EpisodeRecord) -> str | None:
+        salient = self._salient(rec)
+        if not salient:
+            return None
+        parts = [_REASON_TEXT[p].format(n=n) for p, n in salient]
+        return (f"The team succeeded, but {self._who()} " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
 
     def summarize(self, reasons: list[tuple[str, str]], k: int) -> list[Law]:
-        """Laws for the most frequent patterns behind the reasons, with the episodes that showed them."""
+        """Laws for the patterns behind the reasons, ranked by failure count or by lift, with the episodes
+        that showed them and the counts and lift that ranked them."""
         by_pattern = collections.defaultdict(list)
         for eid, reason in reasons:
             for p, pattern in _REASON_PATTERNS.items():
@@ -196,41 +265,118 @@ class RulesAnalyst:
                     by_pattern[p].append(eid)
         if not by_pattern:
             raise ValueError("no failure patterns in the reasons: nothing to summarise into laws")
-        ranked = sorted(by_pattern, key=lambda p: (-len(by_pattern[p]), list(RULE_LAWS).index(p)))[:k]
-        return [Law(*RULE_LAWS[p], tuple(by_pattern[p])) for p in ranked]
+        stats = self.stats
+
+        def evidence(p):
+            out = {"failed": len(by_pattern[p])}
+            if stats is not None:
+                out.update(successful=stats.successful.get(p, 0), failed_episodes=stats.failed_episodes,
+                           successful_episodes=stats.successful_episodes, lift=round(stats.lift(p), 4))
+            return out
+
+        if self.rank == "lift":
+            if stats is None:
+                raise ValueError("rank: lift needs the analyst fitted to the collection (RulesAnalyst.fit)")
+            key = lambda p: (-stats.lift(p), -len(by_pattern[p]), PATTERNS.index(p))  # noqa: E731
+        else:
+            key = lambda p: (-len(by_pattern[p]), PATTERNS.index(p))  # noqa: E731
+        ranked = sorted(by_pattern, key=key)[:k]
+        return [Law(*RULE_LAWS[p], tuple(by_pattern[p]), evidence(p)) for p in ranked]
+
+    def broken(self, rec: EpisodeRecord, laws: list[Law]) -> dict[str, int]:
+        """{law name: count} of the laws whose pattern counts in this episode (above its median)."""
+        codes = {pattern_of(l): l.name for l in laws}
+        return {codes[p]: n for p, n in self._salient(rec) if p in codes}
 
     def aligned(self, rec: EpisodeRecord, laws: list[Law]) -> tuple[bool, str]:
-        codes = {code for code, (name, _) in RULE_LAWS.items() if any(l.name == name for l in laws)}
-        found = detect_patterns(rec)
-        broken = {c: found[c] for c in codes if found.get(c)}
+        broken = self.broken(rec, laws)
         if not broken:
             return True, "No law is broken."
-        names = ", ".join(f"{RULE_LAWS[c][0]} ({n}x)" for c, n in sorted(broken.items()))
-        rate = sum(broken.values()) / max(1, len(rec.decisions))
-        if rate <= self.max_break_rate:
-            return True, f"Mostly follows the laws; breaks {names} in {rate:.0%} of its decisions."
-        return False, f"Breaks {names} in {rate:.0%} of its decisions."
+        names = ", ".join(f"{name} ({n}x)" for name, n in sorted(broken.items()))
+        if len(broken) <= self.max_breaks:
+            return True, f"Breaks {names}, within the {self.max_breaks} allowed."
+        return False, f"Breaks {names}."
 
-    def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0) -> str:
+    def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0,
+                thought: str = "") -> str:
+        """A thought citing the law that bears on the action, `<law> | <state fact>`; a step that no law
+        of the set bears on cites none (the stage then asks again, and drops the step)."""
         law = relevant_law(action, laws)
+        if law is None:
+            return f"No law bears on this | {state_fact(observation, None)}"
+        fact = state_fact(observation, pattern_of(law))
         if self.thoughts == "short":
-            return f"{law.name}: {action}."
-        return f"According to the law {law.name}: {law.description} So the best next action is: {action}."
+            return f"{law.name} | {fact}"
+        return f"{law.name}: {law.description} | {fact}"
 
 
-def relevant_law(action: str, laws: list[Law]) -> Law:
-    """The law that bears most on an action: by the rules' skill -> pattern map, else by word overlap."""
-    skill = next((s for s, key in (("grasp_container", "go grasp container"), ("grasp_target", "go grasp target"),
-                                   ("explore", "explore"), ("go_to", "go to"), ("transport", "transport"),
-                                   ("put_in", "put "), ("send_message", "send a message"), ("wait", "wait"))
-                  if action.startswith(key)), None)
-    pattern = _SKILL_TO_PATTERN.get(skill)
-    if pattern:
-        for law in laws:
-            if law.name == RULE_LAWS[pattern][0]:
-                return law
-    words = set(re.findall(r"[a-z]+", action.lower()))
-    return max(laws, key=lambda l: (len(words & set(re.findall(r"[a-z]+", l.description.lower()))), -laws.index(l)))
+def pattern_of(law: Law) -> str | None:
+    """The pattern a law is about: the rules' own law of that name, else the rules law whose description
+    shares the most words with it (at least three), else None (a law the rules cannot check)."""
+    for p, (name, _) in RULE_LAWS.items():
+        if name.lower() == law.name.lower():
+            return p
+    words = set(re.findall(r"[a-z]+", (law.name + " " + law.description).lower())) - _STOP
+    best, best_overlap = None, 2
+    for p, (name, description) in RULE_LAWS.items():
+        overlap = len(words & (set(re.findall(r"[a-z]+", (name + " " + description).lower())) - _STOP))
+        if overlap > best_overlap:
+            best, best_overlap = p, overlap
+    return best
+
+
+_STOP = frozenset("a an the to of and or do not you your is it in on at for with one when only then what".split())
+_SKILL_PREFIXES = (("grasp_container", "go grasp container"), ("grasp_target", "go grasp target"),
+                   ("explore", "explore"), ("go_to", "go to"), ("transport", "transport"), ("put_in", "put "),
+                   ("send_message", "send a message"), ("wait", "wait"))
+
+
+def relevant_law(action: str, laws: list[Law]) -> Law | None:
+    """The law of the set that bears on an action (by the action's skill, see _SKILL_PATTERNS), or None."""
+    skill = next((s for s, prefix in _SKILL_PREFIXES if action.startswith(prefix)), None)
+    by_pattern = {pattern_of(l): l for l in laws}
+    for p in _SKILL_PATTERNS.get(skill, ()):
+        if p in by_pattern:
+            return by_pattern[p]
+    return None
+
+
+_FRAME = re.compile(r"frame (\d+)/(\d+)")
+_HOLD = re.compile(r"^hold: (.*)$", re.M)
+_ROOM_STATUS = re.compile(r"\) (all|part|none):")
+_OBJECT = re.compile(r"<[^<>\[\]]+>")
+
+
+def _held(hand: str) -> tuple[int, bool]:
+    """(targets, is a container) of one hand as the compact rendering writes it: `-`, `<apple> (9)` or
+    `<plate> (3)[<apple> <bread>]`."""
+    hand = hand.strip()
+    if not hand or hand == "-":
+        return 0, False
+    if "[" in hand:
+        return len(_OBJECT.findall(hand.split("[", 1)[1])), True
+    return 1, False
+
+
+def state_fact(observation: str, pattern: str | None) -> str:
+    """One short fact read from an observation (the `compact` rendering) that the law's pattern turns on:
+    what the hands hold, how many rooms are left to explore, or how many frames are left."""
+    hold = _HOLD.search(observation)
+    frame = _FRAME.search(observation)
+    rooms_line = observation.split("rooms:", 1)[1].split("\n", 1)[0] if "rooms:" in observation else ""
+    statuses = _ROOM_STATUS.findall(rooms_line)
+    if pattern in ("small_trips", "no_container", "same_object") and hold:
+        hands = [_held(h) for h in hold.group(1).split("|")]
+        n, container = sum(t for t, _ in hands), any(c for _, c in hands)
+        if not n and not container:
+            return "hands empty"
+        return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
+    if pattern in ("redundant_explore", "re_explore", "wander", "idle") and statuses:
+        left = sum(s != "all" for s in statuses)
+        return f"{left} room{'s' if left != 1 else ''} left to explore"
+    if frame:
+        return f"{int(frame.group(2)) - int(frame.group(1))} frames left"
+    return "no state fact"
 
 
 def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:
@@ -241,6 +387,10 @@ def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:
 def make_analyst(kind: str, backend=None, prompt_dir: str | None = None, sampling: Sampling | None = None,
                  **options):
     if kind == "rules":
+        allowed = {f.name for f in dataclasses.fields(RulesAnalyst)}
+        unknown = sorted(set(options) - allowed)
+        if unknown:
+            raise ValueError(f"analyst rules: unknown option(s) {unknown}; allowed: {', '.join(sorted(allowed))}")
         return RulesAnalyst(**options)
     if kind == "llm":
         if backend is None:
@@ -249,4 +399,5 @@ def make_analyst(kind: str, backend=None, prompt_dir: str | None = None, samplin
     raise ValueError(f"unknown analyst {kind!r}; allowed: rules, llm")
 
 
-__all__ = ["LLMAnalyst", "RulesAnalyst", "RULE_LAWS", "detect_patterns", "make_analyst", "relevant_law"]
+__all__ = ["LLMAnalyst", "PatternStats", "RulesAnalyst", "RULE_LAWS", "detect_patterns", "make_analyst", "relevant_law",
+           "state_fact"]

@@ -24,6 +24,9 @@ from agents.planners import LLMPlanner
 from jaxworld.config import Section
 from llawco import stages
 from llawco.sections import RunSection
+from llawco.analysts import RULE_LAWS, RulesAnalyst, relevant_law
+from llawco.inference import LLawCoPlanner
+from llawco.laws import Law, laws_text, load_laws
 from llawco.sft import SFTConfig, SFTSettings, train
 from llawco.traces import load_records
 
@@ -48,6 +51,10 @@ class BackboneConfig(Section):
     answers: Literal["letters", "texts"] = "texts"
     agents: list[int] | None = None  # only these agents' decisions (None: all)
     max_examples: int | None = pydantic.Field(6000, ge=1)
+    # The share of rows in the law planner's format (a drawn subset of the law pool in the prompt, the
+    # answer `Thought: <law> | <fact>` then the action): every row's prompt, SFT and evaluation share then
+    # starts from a model that reads law prompts and writes the thought. The rest are ReAct rows.
+    law_share: float = pydantic.Field(0.5, ge=0.0, le=1.0)
     seed: int = 0
     model: ModelShape = ModelShape()
     sft: SFTSettings = SFTSettings(**_BACKBONE_SFT)
@@ -59,12 +66,26 @@ class BackboneConfig(Section):
         return {**_BACKBONE_SFT, **v} if isinstance(v, dict) else v
 
 
+def law_pool(manual_laws: str | None = None) -> list[Law]:
+    """The laws a backbone learns to read: the rules analyst's laws and the hand-written ones."""
+    pool = [Law(name, description) for name, description in RULE_LAWS.values()]
+    if manual_laws:
+        names = {l.name.lower() for l in pool}
+        pool += [l for l in load_laws(manual_laws) if l.name.lower() not in names]
+    return pool
+
+
 def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] | None = None,
-                   prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0) -> list[dict]:
-    """SFT rows (system, user = the ReAct prompt, assistant = the option chosen) from every traced
-    decision with a prompt whose action is on its menu. At most `max_examples`, drawn with `seed`."""
-    planner = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
-    system = planner.system()
+                   prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0,
+                   law_share: float = 0.0, laws: list[Law] | None = None) -> list[dict]:
+    """SFT rows (system, user, assistant) from every traced decision with a prompt whose action is on its
+    menu: the ReAct prompt and the option chosen; or, for a drawn share `law_share` of the decisions, the
+    law planner's prompt with a drawn subset of `laws` and the answer `Thought: <law> | <fact>` then the
+    option (when a law of the subset bears on the action). At most `max_examples`, drawn with `seed`."""
+    react = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
+    system = react.system()
+    rng = random.Random(seed)
+    thinker = RulesAnalyst()
     rows = []
     for rec in load_records(traces):
         for d in rec.decisions:
@@ -73,10 +94,21 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
             answer = stages.answer_of(d, answers)
             if answer is None:
                 continue
+            user, content = react.user_prompt(d.prompt, d.agent), answer
+            if laws and rng.random() < law_share:
+                # The law that bears on the action, among up to four others, in a drawn order.
+                law = relevant_law(d.choice.text, laws)
+                others = [l for l in laws if l is not law]
+                subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
+                if law is not None:
+                    subset.insert(rng.randint(0, len(subset)), law)
+                    planner = LLawCoPlanner(law_set=subset, answers=answers, prompt_dir=prompt_dir)
+                    user = planner.user_prompt(d.prompt, d.agent)
+                    content = f"Thought: {thinker.reflect('', d.prompt, d.choice.text, subset)}\nAction: {answer}"
             rows.append({"episode_id": rec.episode_id, "agent": d.agent,
                          "messages": [{"role": "system", "content": system},
-                                      {"role": "user", "content": planner.user_prompt(d.prompt, d.agent)},
-                                      {"role": "assistant", "content": answer}]})
+                                      {"role": "user", "content": user},
+                                      {"role": "assistant", "content": content}]})
     if not rows:
         raise ValueError(f"{traces}: no decision with a prompt whose action is on its menu "
                          f"(collect with trace_jax_prompts: true)")
@@ -85,15 +117,19 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
     return rows
 
 
-def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None) -> str:
-    """Tokenizer + random model, then behaviour cloning; returns the trained model's folder."""
+def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manual_laws: str | None = None) -> str:
+    """Tokenizer (its corpus: world text and the law pool) + random model, then behaviour cloning on a mix
+    of ReAct and law-format rows; returns the trained model's folder."""
     from agents.tiny_model import make_tiny_model
 
     m = cfg["model"]
+    laws = law_pool(manual_laws)
+    law_lines = [laws_text(laws)] + [f"Thought: {l.name} | " for l in laws]
     base = make_tiny_model(os.path.join(out, "init"), episodes=m["episodes"], rounds=m["rounds"],
-                           vocab_size=m["vocab_size"], hidden=m["hidden"], layers=m["layers"], seed=cfg["seed"])
+                           vocab_size=m["vocab_size"], hidden=m["hidden"], layers=m["layers"], seed=cfg["seed"],
+                           extra_texts=tuple(law_lines))
     rows = imitation_rows(traces, cfg["answers"], tuple(cfg["agents"]) if cfg["agents"] is not None else None,
-                          prompt_dir, cfg["max_examples"], cfg["seed"])
+                          prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws)
     data = os.path.join(out, "imitation.jsonl")
     stages._write_jsonl(data, rows)
     train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))

@@ -5,6 +5,7 @@
     llawco reflect --config ...   llawco sft --config ...   llawco eval --config ...
     llawco backbone --config ...  (build the CPU backbone by behaviour cloning)
     llawco ablate --config ...    (the ablation table)
+    llawco ceiling --config ...   (the idealised-imitation ceiling of every row, in JAX)
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ EXIT_PARTIAL = 3  # as `agents eval`: some episodes ended outside the agents' pl
 COMMANDS = {
     "run": "the whole chain (then the ablations when the config has an ablate section)",
     "ablate": "the ablation table: every variant of the ablate section beside Full",
+    "ceiling": "the idealised-imitation ceiling of every variant (JAX, nothing trained)",
     "collect": "collect traces with the collect config (resumable)",
     "backbone": "build the CPU backbone by behaviour cloning",
     "analyze": "stage 1: a failure reason for each failed episode",
@@ -37,12 +39,23 @@ def _run(args) -> int:
     from llawco.pipeline import load_pipeline_config, run
 
     cfg = load_pipeline_config(args.config, args.overrides)
+    if args.command == "ceiling":
+        from llawco import ceiling
+
+        ablate_config(cfg)  # the ablate section names the rows
+        result = _timed("ceiling", lambda: ceiling.ceiling(cfg, args.split, args.episodes, args.start))
+        print(ceiling.markdown(result))
+        js, md = ceiling.write(result, ablate_config(cfg)["output"])
+        print(f"-> {md}")
+        return 0
     if args.command == "ablate":
         check_outputs(cfg)  # a bad ablate section or output path fails before hours of work
         _timed("full chain", lambda: run(cfg))  # cached: skipped when done
         results = _timed("ablations", lambda: ablate(cfg))
         print(results["table"])
         print(f"-> {ablate_config(cfg)['output']}/ablations.md")
+        if args.check:
+            return _check_table(results["table"], args.check)
         return 0
     stages = None if args.command == "run" else (args.command,)
     report = _timed(args.command, lambda: run(cfg, stages))
@@ -56,6 +69,30 @@ def _run(args) -> int:
               f"again to finish them, or pass --allow-partial)", file=sys.stderr)
         return EXIT_PARTIAL
     return 0
+
+
+def table_of(markdown: str) -> list[str]:
+    """The lines of the first Markdown table in a text."""
+    lines = markdown.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("|")), len(lines))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return lines[start:end]
+
+
+def _check_table(table: str, committed: str) -> int:
+    """0 when the ablation table equals the first table of the committed file, else 1 with the lines that
+    differ (a committed result gone stale)."""
+    import difflib
+
+    with open(committed, encoding="utf-8") as f:
+        want = table_of(f.read())
+    got = table_of(table)
+    if got == want:
+        print(f"llawco ablate --check: the table equals {committed}")
+        return 0
+    print(f"llawco ablate --check: the table differs from {committed}:", file=sys.stderr)
+    sys.stderr.writelines(line + "\n" for line in difflib.unified_diff(want, got, committed, "this run", lineterm=""))
+    return 1
 
 
 def _timed(what: str, fn):
@@ -73,6 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("command", choices=tuple(COMMANDS), help="what to run (see below)")
     p.add_argument("--config", required=True, help="a pipeline config (configs/llawco/*.yaml)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted config overrides, e.g. k=3")
+    p.add_argument("--check", default=None, metavar="FILE",
+                   help="ablate: exit 1 unless the table equals the first table of FILE (a committed result)")
+    p.add_argument("--split", default=None, help="ceiling: episodes of this split instead of the eval config's "
+                   "(tune a study on train episodes, never on its test episodes)")
+    p.add_argument("--episodes", type=int, default=None, help="ceiling: how many episodes")
+    p.add_argument("--start", type=int, default=None, help="ceiling: the first episode's index in the split")
     p.add_argument("--allow-partial", action="store_true",
                    help=f"exit 0 even when evaluation episodes are unscored (else exit {EXIT_PARTIAL})")
     p.set_defaults(func=_run)

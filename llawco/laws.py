@@ -32,6 +32,8 @@ class Law:
     name: str
     description: str
     provenance: tuple[str, ...] = ()
+    # What ranked the law (the rules analyst: failed / successful episodes showing its pattern, lift).
+    evidence: dict | None = dataclasses.field(default=None, compare=False, hash=False)
 
 
 def _check(law: Law, where: str) -> Law:
@@ -42,7 +44,8 @@ def _check(law: Law, where: str) -> Law:
 
 def save_laws(path: str, laws: list[Law]) -> None:
     """Write a law file atomically (a reader, or an interrupted run, sees the old file or the new one)."""
-    data = {"laws": [{"name": l.name, "description": l.description, "provenance": list(l.provenance)} for l in laws]}
+    data = {"laws": [{"name": l.name, "description": l.description, "provenance": list(l.provenance),
+                      **({"evidence": dict(l.evidence)} if l.evidence else {})} for l in laws]}
     write_text_atomic(path, yaml.safe_dump(data, sort_keys=False, allow_unicode=True, width=110))
 
 
@@ -62,8 +65,11 @@ def load_laws(path: str) -> list[Law]:
     for i, item in enumerate(items):
         if not isinstance(item, dict) or not isinstance(item.get("name"), str) or not isinstance(item.get("description"), str):
             raise ValueError(f"law file {path!r}: laws[{i}] needs string fields 'name' and 'description'")
+        evidence = item.get("evidence")
+        if evidence is not None and not isinstance(evidence, dict):
+            raise ValueError(f"law file {path!r}: laws[{i}].evidence must be a mapping, got {evidence!r}")
         law = _check(Law(item["name"].strip(), item["description"].strip(),
-                         tuple(str(p) for p in item.get("provenance") or ())), f"{path} laws[{i}]")
+                         tuple(str(p) for p in item.get("provenance") or ()), evidence), f"{path} laws[{i}]")
         if law.name.lower() in seen:
             raise ValueError(f"law file {path!r}: duplicate law name {law.name!r}")
         seen.add(law.name.lower())

@@ -15,6 +15,7 @@ import pydantic
 
 from agents.config import build_backends, load_config
 from agents.harness import Harness
+from jaxworld.policies import NAMES as _JAX_PLANNERS
 from jaxworld.config import ConfigPath, Section, load, resolve_path, validate
 from jaxworld.files import check_writable
 from llawco import backbone, stages
@@ -57,6 +58,10 @@ class PipelineConfig(Section):
     law_seed: int | None = None  # a law-induction seed: the analyst sees a seeded share of the reasons
     law_sample: float = pydantic.Field(0.8, gt=0.0, le=1.0)
     with_laws: bool = True  # False: w/o Laws (ReAct prompt, no law-citing thought)
+    thought: bool = True  # False: the law-aligned selection, trained and played without a thought (ReAct)
+    # Who plays the LLM seats in the evaluation: the model, or the collection's population seat (the
+    # behaviour policies themselves, the study's `population` row).
+    student: Literal["model", "population"] = "model"
     rag: bool = False  # the eval prompt shows the most similar training example (w/o SFT + RAG)
     eval_dir: str | None = None  # where the evaluation writes (default run_dir/eval)
     register_adapters: bool = False  # load each tuned adapter into the eval config's vLLM servers first
@@ -94,6 +99,8 @@ def _analyst(cfg: dict):
     backend = None
     if kind == "llm":
         backend = build_backends({"analyst": spec.pop("backend")})["analyst"]
+    elif cfg.get("reflect_agents") is not None:
+        spec.setdefault("agents", list(cfg["reflect_agents"]))  # the rules watch the reflected agents only
     return make_analyst(kind, backend, cfg.get("prompt_dir"), **spec)
 
 
@@ -185,32 +192,37 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
         bb = cfg["backbone"]
         bb_traces = bb["traces"] or traces
         if "backbone" in wanted:
-            ran = stages.cached_stage(model, [bb_traces], {k: v for k, v in bb.items() if k not in ("eval", "dir")},
-                                      lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir")))
+            bb_inputs = [bb_traces] + ([cfg["manual_laws"]] if cfg.get("manual_laws") else [])  # the law pool
+            ran = stages.cached_stage(model, bb_inputs, {k: v for k, v in bb.items() if k not in ("eval", "dir")},
+                                      lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir"),
+                                                                     cfg.get("manual_laws")))
             report["backbone"] = "ran" if ran else "skipped"
             if bb["eval"]:
                 results = backbone.evaluate(bb, model, os.path.join(p["backbone"], "eval"), backends)
                 report["backbone_eval"] = results["table"]
     if "analyze" in wanted:
         mixed = cfg["law_source"] == "mixed"
-        ran = stages.cached_stage(p["reasons"], [traces], {**settings, "mixed": mixed},
-                                  lambda: stages.analyze(traces, p["reasons"], analyst, cfg["tau"], mixed))
-        report["analyze"] = "ran" if ran else "skipped"
+        counts = {}
+        ran = stages.cached_stage(p["reasons"], [traces], {**settings, "mixed": mixed, "agents": cfg["reflect_agents"]},
+                                  lambda: counts.update(stages.analyze(traces, p["reasons"], analyst, cfg["tau"], mixed)))
+        report["analyze"] = counts if ran else "skipped"
     if "laws" in wanted:
         law_settings = {**settings, "k": cfg["k"], "mode": cfg["laws_mode"], "seed": cfg["law_seed"],
-                        "sample": cfg["law_sample"]}
-        inputs = [p["reasons"]] + ([cfg["manual_laws"]] if cfg["laws_mode"] != "induced" else [])
+                        "sample": cfg["law_sample"], "agents": cfg["reflect_agents"]}
+        inputs = [p["reasons"], traces] + ([cfg["manual_laws"]] if cfg["laws_mode"] != "induced" else [])
 
         def build_laws():
             induced = ([] if cfg["laws_mode"] == "manual" else
-                       stages.summarize(p["reasons"], p["laws"], analyst, cfg["k"], cfg["law_seed"], cfg["law_sample"]))
+                       stages.summarize(p["reasons"], p["laws"], analyst, cfg["k"], cfg["law_seed"], cfg["law_sample"],
+                                        traces, cfg["tau"]))
             save_laws(p["laws"], _laws_for_training(cfg, induced))
 
         ran = stages.cached_stage(p["laws"], inputs, law_settings, build_laws)
         report["laws"] = "ran" if ran else "skipped"
     if "select" in wanted:
         ran = stages.cached_stage(p["retained"], [traces, p["laws"]],
-                                  {**settings, "filter": cfg["filter"], "with_laws": cfg["with_laws"]},
+                                  {**settings, "filter": cfg["filter"], "with_laws": cfg["with_laws"],
+                                   "agents": cfg["reflect_agents"]},
                                   lambda: stages.select(traces, p["laws"], p["retained"], analyst, cfg["tau"],
                                                         cfg["filter"], cfg["with_laws"]))
         report["select"] = "ran" if ran else "skipped"
@@ -221,11 +233,11 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
         def build():
             counts.update(stages.reflect(traces, p["laws"], p["retained"], p["sft_data"], analyst,
                                          prompt_dir=cfg.get("prompt_dir"), agents=agents, answers=cfg["answers"],
-                                         with_laws=cfg["with_laws"]))
+                                         with_laws=_thinks(cfg)))
 
         ran = stages.cached_stage(p["sft_data"], [traces, p["laws"], p["retained"]],
                                   {**settings, "agents": agents, "answers": cfg["answers"],
-                                   "with_laws": cfg["with_laws"]}, build)
+                                   "with_laws": _thinks(cfg)}, build)
         report["reflect"] = counts if ran else "skipped"
     tuned = None
     if cfg["sft"] and ("sft" in wanted or "eval" in wanted):
@@ -244,18 +256,25 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     return report
 
 
+def _thinks(cfg: dict) -> bool:
+    """Whether the variant trains and plays the law-citing thought (w/o Laws and w/o thought do not)."""
+    return cfg["with_laws"] and cfg.get("thought", True)
+
+
 def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
     """The eval config of a pipeline config: law planner seats get the law file (and the retrieval data),
     hf backends run the backbone with the tuned adapter; w/o Laws turns law seats into ReAct seats."""
     p = paths(cfg)
     overrides = list(cfg["eval"].get("overrides", [])) + [f"output={p['eval']}"]
     eval_cfg = load_config(cfg["eval"]["config"], overrides)
+    if cfg.get("student") == "population":
+        return _population_eval(cfg, eval_cfg)
     for seat in eval_cfg["agents"]:
         if seat["planner"] != "llawco":
             continue
         options = seat.setdefault("options", {})
         options.setdefault("answers", cfg["answers"])
-        if cfg["with_laws"]:
+        if _thinks(cfg):
             options["laws"] = inference_laws(cfg)
             if cfg["rag"]:
                 options["examples"] = p["sft_data"]
@@ -277,6 +296,20 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
                     backend["model"] = served_base(tuned)
             else:
                 backend["model"] = os.path.join(tuned, "model")
+    return eval_cfg
+
+
+def _population_eval(cfg: dict, eval_cfg: dict) -> dict:
+    """The eval config with its LLM seats played by the collection's population seat (no backend left)."""
+    if not cfg.get("collect"):
+        raise ValueError("student: population needs a collect section whose config has a population seat")
+    collect_cfg = load_config(cfg["collect"]["config"], list(cfg["collect"].get("overrides", [])))
+    seat = next((s for s in collect_cfg["agents"] if s["planner"] == "population"), None)
+    if seat is None:
+        raise ValueError(f"student: population: {cfg['collect']['config']} has no population seat")
+    jax_seats = set(_JAX_PLANNERS)
+    eval_cfg["agents"] = [s if s["planner"] in jax_seats else dict(seat) for s in eval_cfg["agents"]]
+    eval_cfg["backends"] = {}
     return eval_cfg
 
 

@@ -18,6 +18,8 @@ class RunSection(Section):
 
 # name -> (label as in the paper, config keys changed from Full)
 VARIANTS: dict[str, tuple[str, dict]] = {
+    "population": ("Population (behaviour policies)", {"sft": None, "student": "population"}),
+    "base": ("Backbone before SFT", {"sft": None, "with_laws": False}),
     "full": ("LLawCo (Full)", {}),
     "no_sft": ("w/o SFT", {"sft": None}),
     "no_sft_rag": ("w/o SFT + RAG", {"sft": None, "rag": True}),
@@ -25,6 +27,7 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "manual_laws": ("w/ Manual Laws", {"laws_mode": "manual"}),
     "plus_manual_laws": ("+ Manual Laws", {"laws_mode": "induced+manual"}),
     "no_filter": ("w/o Filter", {"filter": False}),
+    "no_thought": ("Law filter w/o thought", {"thought": False}),
     "manual_laws_inf": ("Manual Laws Inf.", {"inference_laws": "manual"}),
     "mixed_laws": ("Mixed Laws", {"law_source": "mixed"}),
 }

@@ -78,27 +78,39 @@ def read_jsonl(path: str) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
-def analyze(traces: str, out: str, analyst, tau: float, mixed: bool = False) -> int:
+def fit(analyst, records, tau: float) -> None:
+    """Let an analyst that learns from the whole collection (the rules analyst's pattern medians) see it."""
+    if hasattr(analyst, "fit"):
+        analyst.fit(records, tau)
+
+
+def analyze(traces: str, out: str, analyst, tau: float, mixed: bool = False) -> dict:
     """Stage 1: a failure reason for each failed episode (rho < tau); with `mixed`, also a lesson from each
-    successful one (the Mixed Laws variant). Returns how many rows."""
-    failed, good = split(load_records(traces), tau)
+    successful one (the Mixed Laws variant). An episode in which the analyst finds no cause gets none (its
+    row has `reason: null`). Returns {rows, no_reason}."""
+    records = load_records(traces)
+    fit(analyst, records, tau)
+    failed, good = split(records, tau)
     rows = [{"episode_id": r.episode_id, "rho": r.metrics["transport_rate"], "failed": True,
              "reason": analyst.failure_reason(r)} for r in failed]
     if mixed:
         rows += [{"episode_id": r.episode_id, "rho": r.metrics["transport_rate"], "failed": False,
                   "reason": analyst.success_lesson(r)} for r in good]
     _write_jsonl(out, rows)
-    return len(rows)
+    return {"rows": len(rows), "no_reason": sum(r["reason"] is None for r in rows)}
 
 
 def summarize(reasons_path: str, out: str, analyst, k: int, seed: int | None = None,
-              sample: float = 0.8) -> list[Law]:
+              sample: float = 0.8, traces: str | None = None, tau: float = 1.0) -> list[Law]:
     """Stage 2: at most k laws from all failure reasons, saved as an editable law file.
 
     `seed`: a law-induction seed. The analyst then sees a random share `sample` of the reasons (drawn with
     that seed, in their original order), so that seeds give law sets whose stability can be compared.
+    `traces`: the collection, for an analyst that ranks laws against it (the rules analyst's lift).
     """
-    reasons = [(r["episode_id"], r["reason"]) for r in read_jsonl(reasons_path)]
+    if traces is not None:
+        fit(analyst, load_records(traces), tau)
+    reasons = [(r["episode_id"], r["reason"]) for r in read_jsonl(reasons_path) if r["reason"] is not None]
     if seed is not None and reasons:
         keep = sorted(random.Random(seed).sample(range(len(reasons)), max(1, round(sample * len(reasons)))))
         reasons = [reasons[i] for i in keep]
@@ -120,6 +132,8 @@ def select(traces: str, laws_path: str, out: str, analyst, tau: float, use_filte
     every successful one when `use_laws` is False, the w/o Laws variant)."""
     laws = load_laws(laws_path) if use_laws else []
     records = load_records(traces)
+    if use_filter and use_laws:
+        fit(analyst, records, tau)
     _, good = split(records, tau)
     rows = []
     for r in (good if use_filter else records):
@@ -172,7 +186,7 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
             history = history_for(rec, a, d.index)
             thought, law = None, None
             for attempt in range(2):
-                thought = analyst.reflect(history, d.prompt, action, laws, attempt)
+                thought = analyst.reflect(history, d.prompt, action, laws, attempt, thought=d.thought)
                 law = cited_law(thought, laws)
                 if law is not None:
                     break
@@ -187,7 +201,7 @@ def reflect(traces: str, laws_path: str, retained_path: str, out: str, analyst, 
     if not rows:
         raise ValueError(f"reflect: no SFT examples from {len(keep)} retained episodes of {traces} (none was "
                          f"aligned with the laws, or none had prompts): lower tau, raise the rules analyst's "
-                         f"max_break_rate, or set filter: false")
+                         f"max_breaks, or set filter: false")
     _write_jsonl(out, rows)
     return {"examples": len(rows), "dropped": dropped, "regenerated": regenerated, "unlisted": unlisted}
 

@@ -32,11 +32,21 @@ def action_history(rec: EpisodeRecord, agent: int) -> list[str]:
     return [history_line(d) for d in rec.of(agent)]
 
 
+MAX_STEPS_SHOWN = 80  # per agent, in the analyst's prompts
+MAX_THOUGHT_CHARS = 160
+
+
 def episode_text(rec: EpisodeRecord) -> str:
-    """Both agents' histories and the outcome, as the failure and alignment prompts show them."""
+    """The whole trace as the failure and alignment prompts show it: per agent, the messages it received,
+    its thoughts, its actions and their outcomes (each bounded), then the episode's outcome."""
     lines = [f"Episode {rec.episode_id}: delivered {rec.metrics['delivered']} of {T.NUM_TARGETS} "
              f"in {rec.metrics['frames']} frames ({rec.status})."]
     for a in rec.agents():
-        lines.append(f"{T.AGENT_NAMES[a]}'s actions:")
-        lines += ["  " + line for line in action_history(rec, a)[:80]]
+        lines.append(f"{T.AGENT_NAMES[a]}:")
+        for d in rec.of(a)[:MAX_STEPS_SHOWN]:
+            for m in d.received:
+                lines.append(f"  frame {m.frame}: heard {T.AGENT_NAMES[m.sender]}: {m.text[:MAX_THOUGHT_CHARS]}")
+            if d.thought.strip():
+                lines.append(f"  frame {d.frame}: thought: {' '.join(d.thought.split())[:MAX_THOUGHT_CHARS]}")
+            lines.append("  " + history_line(d))
     return "\n".join(lines)

@@ -77,8 +77,12 @@ def test_rules_analyst_reads_ground_truth(traces):
     recs = load_records(traces)
     patterns = [detect_patterns(r) for r in recs]
     assert any(patterns)
-    reason = RulesAnalyst().failure_reason(recs[0])
-    assert reason.startswith("The episode failed because") or "ran out of time" in reason
+    analyst = RulesAnalyst()
+    with pytest.raises(ValueError, match="fitted"):
+        analyst.failure_reason(recs[0])
+    analyst.fit(recs, tau=0.5)
+    reasons = [analyst.failure_reason(r) for r in recs]
+    assert all(r is None or r.startswith("The episode failed because the agents ") for r in reasons)
 
 
 def test_stages_with_a_scripted_llm_analyst(tmp_path, traces):
@@ -97,7 +101,7 @@ def test_stages_with_a_scripted_llm_analyst(tmp_path, traces):
 
     analyst = LLMAnalyst(ScriptedBackend(fn))
     n = stages.analyze(traces, str(tmp_path / "reasons.jsonl"), analyst, tau=0.5)
-    assert n > 0
+    assert n["rows"] > 0 and n["no_reason"] == 0  # the LLM analyst always answers
     rows = stages.read_jsonl(str(tmp_path / "reasons.jsonl"))
     assert rows[0]["reason"] == "Both robots explored the same room."
     with warnings.catch_warnings():
@@ -177,13 +181,14 @@ def test_whole_chain_on_a_tiny_config_and_resume(tmp_path, tiny_model):
     for name, data in (("collect.yaml", collect), ("eval.yaml", evaluate)):
         (tmp_path / name).write_text(yaml.safe_dump(data))
     pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "collect": {"config": str(tmp_path / "collect.yaml")},
-            "tau": 0.5, "k": 3, "analyst": {"kind": "rules", "max_break_rate": 1.0},
+            "tau": 0.5, "k": 3, "analyst": {"kind": "rules", "max_breaks": 10},
             "sft": {"model": tiny_model, "max_steps": 2, "batch_size": 4, "max_length": 1024},
             "eval": {"config": str(tmp_path / "eval.yaml")}}
     (tmp_path / "pipe.yaml").write_text(yaml.safe_dump(pipe))
     cfg = load_pipeline_config(str(tmp_path / "pipe.yaml"))
     first = run(cfg)
-    assert first["analyze"] == first["laws"] == first["select"] == first["sft"] == "ran"
+    assert first["laws"] == first["select"] == first["sft"] == "ran"
+    assert first["analyze"]["rows"] > 0  # the analyze stage reports its reasons and the episodes with none
     assert first["reflect"]["examples"] > 0 and "llawco+heuristic" in first["eval"]
     run_dir = tmp_path / "run"
     snapshot = {p: (run_dir / p).read_bytes() for p in ("reasons.jsonl", "laws.yaml", "retained.jsonl", "sft.jsonl")}
@@ -261,7 +266,7 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     (tmp_path / "eval.yaml").write_text(yaml.safe_dump(evaluate))
     save_laws(str(tmp_path / "manual.yaml"), [Law("Prioritize Containers", "Fetch a container first.")])
     pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "traces": traces, "tau": 0.5, "k": 5,
-            "analyst": {"kind": "rules", "max_break_rate": 1.0}, "manual_laws": str(tmp_path / "manual.yaml"),
+            "analyst": {"kind": "rules", "max_breaks": 10}, "manual_laws": str(tmp_path / "manual.yaml"),
             "eval": {"config": str(tmp_path / "eval.yaml")},
             "ablate": {"variants": ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws"],
                        "k": [3, 5], "seeds": [1], "study_queries": 4}}
@@ -311,7 +316,7 @@ def test_ablation_config_errors(tmp_path):
     from llawco.pipeline import validate_pipeline_config
 
     base = {"run_dir": str(tmp_path), "eval": {"config": "x.yaml"}, "traces": str(tmp_path)}
-    with pytest.raises(ValueError, match="ablate.variants.0: Input should be 'full', 'no_sft'"):
+    with pytest.raises(ValueError, match="ablate.variants.0: Input should be 'population', 'base', 'full', 'no_sft'"):
         validate_pipeline_config({**base, "ablate": {"variants": ["w/o everything"]}})
     with pytest.raises(ValueError, match="manual_laws"):
         ablate_config(validate_pipeline_config({**base, "ablate": {"variants": ["manual_laws"]}}))
@@ -436,7 +441,7 @@ def test_reflect_with_nothing_retained_is_a_clear_error(tmp_path, traces):
     save_laws(str(tmp_path / "laws.yaml"), LAWS)
     rows = [{"episode_id": r.episode_id, "aligned": False, "reason": "breaks"} for r in load_records(traces)]
     stages._write_jsonl(str(tmp_path / "kept.jsonl"), rows)
-    with pytest.raises(ValueError, match="no SFT examples from 0 retained episodes.*max_break_rate"):
+    with pytest.raises(ValueError, match="no SFT examples from 0 retained episodes.*max_breaks"):
         stages.reflect(traces, str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"), str(tmp_path / "sft.jsonl"),
                        RulesAnalyst())
     assert not (tmp_path / "sft.jsonl").exists()  # no half artifact that a later run would take as done

@@ -40,11 +40,12 @@ def get_policy(name: "str | Population") -> Policy:
     return POLICIES[name]
 
 
-def team_policy(names: tuple) -> Policy:
+def team_policy(names: tuple, policies_of: dict | None = None) -> Policy:
     """Agent i follows policy names[i % len(names)] (e.g. ('heuristic', 'random'); an entry may be a
-    Population). Each distinct entry is computed once."""
+    Population). Each distinct entry is computed once. `policies_of`: entry -> policy, replacing the
+    entry's own (a Population with traced rates)."""
     distinct = list(dict.fromkeys(names))
-    policies = [get_policy(n) for n in distinct]
+    policies = [(policies_of or {}).get(n) or get_policy(n) for n in distinct]
 
     def policy(key, state, params):
         acts = [p(key, state, params) for p in policies]

@@ -86,18 +86,21 @@ class Population:
         given = dict(self.prevalence)
         return jnp.asarray([given.get(h, 0.0) for h in HABITS], jnp.float32)
 
-    def flags(self, spec: T.EpisodeSpec, num_agents: int) -> jax.Array:
-        """bool[A, len(HABITS)]: the habits of each agent of the episode `spec` (vmap for a batch)."""
+    def flags(self, spec: T.EpisodeSpec, num_agents: int, rates: jax.Array | None = None) -> jax.Array:
+        """bool[A, len(HABITS)]: the habits of each agent of the episode `spec` (vmap for a batch).
+        `rates` (float[len(HABITS)], may be traced) replaces the prevalences; the draw's uniforms stay the
+        same, so two rate vectors give paired draws (an agent with a habit under lower rates keeps it)."""
         _, layout_key = generator.spec_keys(spec)
         key = jax.random.fold_in(jax.random.fold_in(layout_key, _STREAM), self.seed)
-        return jax.random.uniform(key, (num_agents, len(HABITS))) < self.rates()
+        return jax.random.uniform(key, (num_agents, len(HABITS))) < (self.rates() if rates is None else rates)
 
     def draw(self, specs: T.EpisodeSpec, params: T.Params) -> np.ndarray:
         """bool[B, A, len(HABITS)] for a batch of specs, on the host."""
         return np.asarray(_drawer(self, params.num_agents)(specs))
 
-    def policy(self):
-        return lambda key, state, params: population_policy(self, state, params)
+    def policy(self, rates: jax.Array | None = None):
+        """The team policy entry; `rates` (may be traced) replaces the prevalences (see `flags`)."""
+        return lambda key, state, params: population_policy(self, state, params, rates)
 
 
 @functools.lru_cache(maxsize=32)
@@ -127,10 +130,12 @@ def _division_heard(state: T.State, a, marker: jax.Array) -> jax.Array:
     return jnp.any(is_division & filled & (state.msg_received[a] | mine))
 
 
-def population_policy(pop: Population, state: T.State, params: T.Params) -> T.Action:
-    """Actions of every agent of one episode under their habits (deciding agents' entries are used)."""
+def population_policy(pop: Population, state: T.State, params: T.Params, rates: jax.Array | None = None) -> T.Action:
+    """Actions of every agent of one episode under their habits (deciding agents' entries are used).
+    `rates` replaces the prevalences (a traced vector: one program for many mixes); the epsilon habit's
+    random branch is compiled in when the population or `rates` can give it."""
     A = params.num_agents
-    flags = pop.flags(state.spec, A)
+    flags = pop.flags(state.spec, A, rates)
     on = {h: flags[:, i] for i, h in enumerate(HABITS)}
     chatter = messages.encode(CHATTER_TEXT, params.message_len)
     divide = messages.encode(DIVIDE_TEXT, params.message_len)
@@ -154,7 +159,7 @@ def population_policy(pop: Population, state: T.State, params: T.Params) -> T.Ac
     length = jnp.where(first, divide.length, chatter.length)
     sending = act.skill == T.Skill.SEND_MESSAGE
     act = act._replace(msg=jnp.where(sending[:, None], msg, act.msg), msg_len=jnp.where(sending, length, act.msg_len))
-    if dict(pop.prevalence).get("epsilon", 0.0) == 0.0:
+    if rates is None and dict(pop.prevalence).get("epsilon", 0.0) == 0.0:
         return act
     # epsilon: a random action, drawn from the episode's own key, the frame and the agent.
     _, layout_key = generator.spec_keys(state.spec)

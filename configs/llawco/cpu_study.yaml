@@ -1,0 +1,31 @@
+# The law study on 2 CPU cores: population traces (Alice drawn from the behaviour population, Bob a
+# random partner) -> one backbone, cloned from the whole population on ReAct and law-format prompts and
+# shared by every row -> rules analyst on Alice's own patterns -> K laws ranked by lift -> law-aligned
+# selection -> `<law> | <state fact>` thoughts -> the same SFT budget for every variant -> law-guided
+# play beside the same partner on 160 test episodes fixed before any training.
+#   llawco ceiling --config configs/llawco/cpu_study.yaml --split train --start 100000   (tuned here)
+#   llawco ceiling --config configs/llawco/cpu_study.yaml                                (the test ceiling)
+#   llawco ablate --config configs/llawco/cpu_study.yaml
+# tau, rank and K were chosen on the ceiling of 512 train episodes from 100000 (docs/cpu_study/README.md).
+name: cpu_study
+run_dir: runs/llawco/cpu_study
+collect: {config: ../eval/collect_study.yaml}
+backbone:
+  agents: [0]
+  max_examples: 8000
+  law_share: 0.5
+  sft: {epochs: 1, batch_size: 16, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
+tau: 0.6
+k: 5
+answers: texts
+analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0}
+reflect_agents: [0]
+manual_laws: ../laws/manual.yaml
+sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.001, warmup_steps: 4, max_length: 768, max_steps: 40, seed: 0}
+eval: {config: ../eval/llawco_study.yaml}
+sft_cache: runs/llawco/cpu_study/sft-cache
+ablate:
+  variants: [population, base, no_sft, full, no_laws, no_filter, no_thought, manual_laws, mixed_laws]
+  k: [1, 2, 3, 5]
+  seeds: [1, 2]
+  study_queries: 100

@@ -1,0 +1,241 @@
+"""The law study's pieces: the rules analyst that separates causes, short law-citing thoughts, and the
+idealised-imitation ceiling (habit mixes played in JAX)."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from jaxworld import episodes, rollout
+from jaxworld import types as T
+from jaxworld.policies.population import HABITS, Population
+from jaxworld.trace import Choice, Command, DecisionRecord, EpisodeRecord, Message
+from llawco import stages
+from llawco.analysts import LLMAnalyst, RulesAnalyst, detect_patterns, make_analyst, relevant_law, state_fact
+from llawco.laws import Law, load_laws, save_laws
+from llawco.traces import episode_text
+
+TINY = T.Params(max_frames=600, move_frames=6)
+
+
+def _d(agent, index, skill, arg0=0, result="success", frame=None, carrying=0, room=0, thought="", received=()):
+    text = {"explore": "explore current room <Kitchen> (1000)", "go_to": f"go to <Room> ({arg0}000)",
+            "grasp_target": f"go grasp target object <apple> ({arg0})",
+            "grasp_container": f"go grasp container <bowl> ({arg0})",
+            "transport": "transport objects I'm holding to the bed",
+            "send_message": "send a message: hi", "wait": "wait"}[skill]
+    return DecisionRecord(agent, index, index * 50 if frame is None else frame, "population",
+                          Choice("A", text, Command(skill, arg0)), thought=thought, received=received,
+                          result=result, truth={"room": room, "carrying": carrying, "delivered": 0, "explored": 0})
+
+
+def _record(eid, rate, alice, bob=(), habits=None):
+    decisions = [*alice, *bob]
+    return EpisodeRecord(eid, "h", T.WORLD_VERSION, {"max_frames": 3000}, ["population", "heuristic"], "completed",
+                         {"transport_rate": rate, "delivered": int(rate * 10), "frames": 3000}, decisions,
+                         habits=habits)
+
+
+def _alice(explores=1, messages=0, container=True):
+    out = [_d(0, 0, "grasp_container" if container else "grasp_target", 5)]
+    out += [_d(0, 1 + i, "explore", room=3) for i in range(explores)]
+    out += [_d(0, 10 + i, "send_message") for i in range(messages)]
+    return out
+
+
+def test_patterns_are_the_reflected_agents_own():
+    # Bob re-explores a room five times and chatters; Alice does neither.
+    bob = [_d(1, i, "explore", room=2) for i in range(5)] + [_d(1, 9 + i, "send_message") for i in range(4)]
+    rec = _record("e", 0.5, _alice(), bob)
+    assert detect_patterns(rec, (1,))["re_explore"] == 4 and detect_patterns(rec, (1,))["chatter"] == 3
+    alice = detect_patterns(rec, (0,))
+    assert alice["re_explore"] == 0 and alice["chatter"] == 0
+
+
+def test_a_reason_names_every_pattern_above_its_median_and_none_without_one():
+    plain = [_record(f"p{i}", 0.9, _alice()) for i in range(6)]
+    bad = _record("bad", 0.3, _alice(explores=4, messages=3, container=False)
+                  + [_d(0, 20, "transport", carrying=1), _d(0, 21, "wait"), _d(0, 22, "go_to", 3)])
+    quiet = _record("quiet", 0.3, _alice())  # failed, but with nothing above the medians
+    analyst = RulesAnalyst(agents=(0,))
+    stats = analyst.fit(plain + [bad, quiet], tau=0.8)
+    assert stats.median["re_explore"] == 0.0 and stats.failed_episodes == 2
+    reason = analyst.failure_reason(bad)
+    for words in ("already explored (3 times)", "changed nothing (2 of them)", "never used a container",
+                  "less than a full load (1 trips)", "waited (1 times)", "fully seen (1 times)"):
+        assert words in reason  # more than three causes: no top-3 cut
+    assert reason.startswith("The episode failed because Alice ")
+    assert analyst.failure_reason(quiet) is None
+
+
+def test_laws_rank_by_count_or_lift_and_keep_their_evidence(tmp_path):
+    # re_explore shows in 3 failures and 3 successes; no_container in 2 failures and no success.
+    recs = [_record(f"s{i}", 0.9, _alice(explores=3 if i < 3 else 1)) for i in range(8)]
+    recs += [_record(f"f{i}", 0.2, _alice(explores=3)) for i in range(3)]
+    recs += [_record(f"g{i}", 0.2, _alice(container=False)) for i in range(2)]
+    reasons = []
+    for rank in ("count", "lift"):
+        analyst = RulesAnalyst(agents=(0,), rank=rank)
+        analyst.fit(recs, tau=0.8)
+        reasons = [(r.episode_id, analyst.failure_reason(r)) for r in recs if r.metrics["transport_rate"] < 0.8]
+        laws = analyst.summarize(reasons, k=1)
+        assert [l.name for l in laws] == (["Remember Explored Rooms"] if rank == "count" else ["Prioritize Containers"])
+    laws = analyst.summarize(reasons, k=5)
+    save_laws(str(tmp_path / "laws.yaml"), laws)
+    back = {l.name: l for l in load_laws(str(tmp_path / "laws.yaml"))}
+    assert back["Prioritize Containers"].evidence == {"failed": 2, "successful": 0, "failed_episodes": 5,
+                                                      "successful_episodes": 8, "lift": pytest.approx(4.2857, abs=1e-4)}
+    assert back["Prioritize Containers"].provenance == ("g0", "g1")
+    with pytest.raises(ValueError, match="rank must be one of count, lift"):
+        RulesAnalyst(rank="median")
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['max_break_rate'\]; allowed: agents, max_breaks"):
+        make_analyst("rules", max_break_rate=0.3)
+
+
+def test_alignment_counts_the_reflected_agents_breaks_only():
+    laws = [Law("Remember Explored Rooms", "Do not explore a room twice.")]
+    bob_bad = [_d(1, i, "explore", room=2) for i in range(5)]
+    recs = [_record(f"p{i}", 0.9, _alice()) for i in range(5)]
+    both = _record("bob", 0.9, _alice(), bob_bad)
+    alice_bad = _record("alice", 0.9, _alice(explores=4))
+    analyst = RulesAnalyst(agents=(0,))
+    analyst.fit(recs + [both, alice_bad], tau=0.8)
+    assert analyst.aligned(both, laws)[0]
+    ok, why = analyst.aligned(alice_bad, laws)
+    assert not ok and why == "Breaks Remember Explored Rooms (3x)."
+    tolerant = RulesAnalyst(agents=(0,), max_breaks=1)
+    tolerant.fit(recs + [both, alice_bad], tau=0.8)
+    assert tolerant.aligned(alice_bad, laws)[0]
+
+
+OBS = ("goal: Transport 2 apples to the bed. bed: <Bedroom> (4000)\n"
+       "me: Alice | frame 1086/3000 | delivered 2/10\nhold: <apple> (944) | -\nhere: <Bedroom> (4000) part: -\n"
+       "rooms: <Kitchen> (1000) all: <bowl> (545); <Bathroom> (2000) none: -; <Office> (5000) part: -\n")
+
+
+def test_short_thoughts_cite_a_law_and_a_fact_from_the_observation():
+    laws = [Law("Prioritize Containers", "Fetch a container."), Law("Divide the Rooms", "Split the rooms.")]
+    analyst = RulesAnalyst()
+    assert analyst.reflect("", OBS, "go grasp container <bowl> (545)", laws) == \
+        "Prioritize Containers | holding 1 target"
+    assert analyst.reflect("", OBS, "explore current room <Office> (5000)", laws) == \
+        "Divide the Rooms | 2 rooms left to explore"
+    # No law of the set bears on a transport: the thought cites none.
+    assert relevant_law("transport objects I'm holding to the bed", laws) is None
+    assert "Prioritize" not in analyst.reflect("", OBS, "transport objects I'm holding to the bed", laws)
+    assert state_fact(OBS, "left_in_hand") == "1914 frames left"
+    assert state_fact("nothing to read", "small_trips") == "no state fact"
+
+
+def test_reflect_drops_and_counts_steps_that_fit_no_law(tmp_path):
+    alice = [_d(0, 0, "grasp_container", 5), _d(0, 1, "transport", carrying=4)]
+    for d in alice:
+        d.prompt = OBS + "options:\nA. x"
+    rec = _record(episodes.split_ids("train", 1)[0], 0.9, alice)
+    traces = tmp_path / "traces"
+    traces.mkdir()
+    (traces / "traces-00000.jsonl").write_text(json.dumps(rec.to_json()) + "\n")
+    save_laws(str(tmp_path / "laws.yaml"), [Law("Prioritize Containers", "Fetch a container.")])
+    stages._write_jsonl(str(tmp_path / "kept.jsonl"), [{"episode_id": rec.episode_id, "aligned": True}])
+    counts = stages.reflect(str(traces), str(tmp_path / "laws.yaml"), str(tmp_path / "kept.jsonl"),
+                            str(tmp_path / "sft.jsonl"), RulesAnalyst(), answers="texts")
+    assert counts["examples"] == 1 and counts["dropped"] == 1 and counts["regenerated"] == 1
+    row = stages.read_jsonl(str(tmp_path / "sft.jsonl"))[0]
+    assert row["messages"][2]["content"] == \
+        "Thought: Prioritize Containers | holding 1 target\nAction: go grasp container <bowl> (5)"
+
+
+def test_the_llm_analyst_sees_thoughts_messages_and_the_original_thought():
+    from agents.llm.scripted import ScriptedBackend
+
+    heard = Message(1, 40, "I take the kitchen")
+    rec = _record("e", 0.5, [_d(0, 0, "explore", thought="Divide the Rooms: the office is mine", received=(heard,))])
+    text = episode_text(rec)
+    assert "heard Bob: I take the kitchen" in text and "thought: Divide the Rooms: the office is mine" in text
+    prompts = []
+    analyst = LLMAnalyst(ScriptedBackend(lambda r: prompts.append(r.messages[-1][1]) or "Divide the Rooms."))
+    analyst.reflect("(none)", OBS, "explore current room", [Law("Divide the Rooms", "Split.")],
+                    thought="the office is mine")
+    assert "What I thought then: the office is mine" in prompts[0]
+
+
+def test_mix_sweep_plays_each_mix_as_its_own_population():
+    ids = episodes.split_ids("test", 6)
+    pop = Population(seed=3)
+    mixes = [{}, {"no_containers": 1.0, "epsilon": 0.5}, {"small_trips": 0.6, "chatter": 0.6}]
+    swept = rollout.mix_sweep(ids, (pop, "heuristic"), pop, mixes, TINY, batch_size=6)
+    for i, mix in enumerate(mixes):
+        alone = rollout.run(ids, (Population.of(seed=3, **mix), "heuristic"), TINY, shard=False)
+        np.testing.assert_array_equal(swept["delivered"][i], alone["delivered"])
+    with pytest.raises(ValueError, match="unknown habit 'naps'"):
+        rollout.mix_sweep(ids, (pop, "heuristic"), pop, [{"naps": 0.5}], TINY)
+    with pytest.raises(ValueError, match="must be one of the team"):
+        rollout.mix_sweep(ids, ("heuristic",), pop, mixes, TINY)
+
+
+def test_ceiling_rows_from_the_population_traces(tmp_path):
+    from llawco import ceiling
+    from llawco.pipeline import load_pipeline_config
+
+    world = {"max_frames": 600, "move_frames": 6}
+    collect = {"name": "c", "split": "train", "episodes": 12, "batch_size": 12, "style": "compact",
+               "agents": [{"planner": "population", "options": {"seed": 1, "prevalence": {h: 0.4 for h in HABITS}}},
+                          {"planner": "heuristic"}], "trace_jax_prompts": True, "world": world}
+    evaluate = {"name": "e", "split": "test", "episodes": 8, "batch_size": 8, "style": "compact",
+                "agents": [{"planner": "llawco", "backend": "m"}, {"planner": "heuristic"}],
+                "backends": {"m": {"type": "scripted"}}, "world": world}
+    for name, data in (("collect.yaml", collect), ("eval.yaml", evaluate)):
+        (tmp_path / name).write_text(yaml.safe_dump(data))
+    pipe = {"name": "t", "run_dir": str(tmp_path / "run"), "collect": {"config": str(tmp_path / "collect.yaml")},
+            "tau": 0.5, "k": 2, "reflect_agents": [0], "analyst": {"kind": "rules"},
+            "sft": {"model": "unused", "max_steps": 1}, "eval": {"config": str(tmp_path / "eval.yaml")},
+            "ablate": {"variants": ["full", "no_sft", "no_laws", "no_filter"], "k": [1, 2]}}
+    (tmp_path / "pipe.yaml").write_text(yaml.safe_dump(pipe))
+    cfg = load_pipeline_config(str(tmp_path / "pipe.yaml"))
+    result = ceiling.ceiling(cfg, progress=False)
+    rows = result["rows"]
+    assert list(rows) == ["population", "base", "full", "no_sft", "no_laws", "no_filter", "k1", "k2"]
+    assert rows["population"]["mix"] == {h: 0.4 for h in HABITS}
+    assert rows["no_filter"]["mix"] == rows["base"]["mix"] == rows["no_sft"]["mix"]
+    assert rows["base"]["kept"] == 12 and rows["full"]["kept"] <= rows["no_laws"]["kept"] <= 12
+    assert rows["full"]["vs_full"] is None and rows["k2"]["vs_full"]["diff"] == 0.0  # K = 2 is Full
+    assert all(r["transport_rate"]["n"] == 8 for r in rows.values())
+    js, md = ceiling.write(result, str(tmp_path))
+    assert json.loads(open(js).read())["rows"]["full"]["kept"] == rows["full"]["kept"]
+    assert "| LLawCo (Full) (`full`) |" in open(md).read()
+
+
+def test_the_law_planner_talks_with_its_fixed_messages(tmp_path):
+    """Regression: a constrained law planner could not talk (Talk was always 0): its fixed messages are
+    allowed answers beside the menu's, and a chosen one is sent and counted."""
+    from agents.harness import Harness
+    from agents.llm.scripted import ScriptedBackend
+    from jaxworld.trace import load_records
+    from llawco.inference import LLawCoPlanner
+
+    said = "Let us divide the rooms: I explore mine, you explore yours."
+    planner = LLawCoPlanner(law_set=[Law("Divide the Rooms", "Split the rooms.")], constrained=True,
+                            answers="texts", messages=[said])
+    assert planner.menu_has_message()
+    seen = []
+
+    def fn(request):
+        seen.append(request.allowed)
+        return f"send a message: {said}" if len(seen) == 1 else request.allowed[0]
+
+    cfg = {"name": "talk", "split": "test", "episodes": 1, "batch_size": 1, "style": "compact",
+           "agents": [{"planner": "llawco", "backend": "m",
+                       "options": {"constrained": True, "answers": "texts", "messages": [said],
+                                   "laws": str(tmp_path / "laws.yaml")}},
+                      {"planner": "heuristic"}],
+           "backends": {"m": {"type": "scripted"}}, "world": {"max_frames": 300, "move_frames": 6},
+           "output": str(tmp_path / "out")}
+    save_laws(str(tmp_path / "laws.yaml"), [Law("Divide the Rooms", "Split the rooms.")])
+    results = Harness(cfg, {"m": ScriptedBackend(fn)}).run(progress=False)
+    assert f"send a message: {said}" in seen[0]
+    assert results["episodes"][0]["messages"] >= 1
+    first = load_records(str(tmp_path / "out"))[0].of(0)[0]
+    assert first.command.skill == "send_message" and first.command.text == said
+    with pytest.raises(ValueError, match="each message must be a non-empty text"):
+        LLawCoPlanner(law_set=[Law("A", "b")], messages=["  "])
