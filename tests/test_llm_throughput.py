@@ -21,3 +21,18 @@ def test_llm_throughput_tiny_shape_writes_its_table_and_json(tmp_path, capsys):
     best = max(r["decisions_per_s"] for r in saved["rows"])
     assert abs(saved["projected_1000_episodes_s"] - 1000 * 100 / best) < 1e-6
     assert "| hf | 4 |" in capsys.readouterr().out
+
+
+def test_law_planner_throughput_writes_its_table_and_json(tmp_path, capsys):
+    script = SCRIPT.parent / "law_planner_throughput.py"
+    spec = importlib.util.spec_from_file_location("law_planner_throughput", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "law.json"
+    assert bench.main(["--batches", "2,4", "--max-tokens", "4", "--repeats", "1", "--json", str(out)]) == 0
+    saved = json.loads(out.read_text())
+    assert [r["batch"] for r in saved["rows"]] == [2, 4]
+    # A law prompt: five laws and a compact observation; the action is scored on the menu after the thought.
+    assert all(r["decisions_per_s"] > 0 and r["prompt_tokens"] > 200 for r in saved["rows"])
+    assert saved["goal"] == {"batch": 64, "decisions_per_s": 50}
+    assert "| 4 |" in capsys.readouterr().out

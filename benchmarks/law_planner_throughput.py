@@ -1,0 +1,108 @@
+"""Law planner decisions/s on the CPU backbone's shape: what the law study's evaluation costs per decision.
+
+    python benchmarks/law_planner_throughput.py                       # a random model of the backbone's shape
+    python benchmarks/law_planner_throughput.py --model runs/llawco/cpu_study/backbone/model --batches 16,32,64
+
+A decision is one request as the study's evaluation sends it: the `compact` observation of a real test
+state (JAX rollout), the law prompt with five of the rules analyst's laws, a thought of at most
+`--max-tokens` tokens and the action decoded through the prefix tree of the menu's options (`constrained`,
+`allowed_decoding: greedy`). Random weights seldom end the thought early, so their rate is a lower bound
+for a trained backbone. Goal (the law-study issue): >= 50 decisions/s at batch 64. Prints a table and
+writes JSON under benchmarks/results/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from llm_throughput import measure  # noqa: E402  (the same timing: best of repeats after a warm-up call)
+
+
+def law_requests(n: int, max_tokens: int, laws: int = 5):
+    """`n` law-planner requests (with their menus) on real compact observations of test episodes, taken
+    at several decision rounds of a heuristic team so that states vary."""
+    import jax
+
+    from agents.llm.base import Sampling
+    from agents.planners import Decision
+    from jaxworld import dynamics, episodes
+    from jaxworld import types as T
+    from jaxworld.policies import get_policy
+    from jaxworld.text.round import render_round
+    from llawco.analysts import RULE_LAWS
+    from llawco.inference import LLawCoPlanner
+    from llawco.laws import Law
+
+    params = T.Params()
+    ids = episodes.split_ids("test", 32)
+    state = jax.jit(jax.vmap(lambda s: dynamics.reset(s, params)))(episodes.specs(ids))
+    policy = get_policy("heuristic")
+    step = jax.jit(jax.vmap(lambda s: dynamics.step_until_decision(s, policy(None, s, params), params)))
+    law_set = [Law(name, text) for name, text in list(RULE_LAWS.values())[:laws]]
+    planner = LLawCoPlanner(law_set=law_set, constrained=True, answers="texts",
+                            sampling=Sampling(temperature=0.0, max_tokens=max_tokens))
+    out = []
+    while len(out) < n:
+        _, prompts = render_round(state, params, style="compact")
+        for p in prompts:
+            out.append(planner.action_request(Decision(ids[p.episode], p.agent, 0, p.text, len(out)), p.menu))
+        state = step(state)
+    return out[:n]
+
+
+def run(args) -> dict:
+    from agents.config import build_backends
+    from agents.tiny_model import make_tiny_model
+
+    batches = [int(b) for b in args.batches.split(",")]
+    requests = law_requests(max(batches), args.max_tokens)
+    with tempfile.TemporaryDirectory() as tmp:
+        model = args.model or make_tiny_model(os.path.join(tmp, "model"), episodes=8, rounds=8)
+        backend = build_backends({"m": {"type": "hf", "model": model, "batch_size": max(batches),
+                                        "allowed_decoding": "greedy"}})["m"]
+        rows = []
+        for b in batches:
+            r = measure(backend, requests, b, args.repeats)
+            rows.append(r)
+            print(f"batch {b}: {r['decisions_per_s']:.1f} decisions/s", file=sys.stderr)
+    return {"date": time.strftime("%Y-%m-%d"), "device": f"{platform.processor() or platform.machine()} CPU",
+            "cpus": os.cpu_count(), "model": args.model or "random weights, backbone shape (128 x 4)",
+            "max_tokens": args.max_tokens, "rows": rows, "goal": {"batch": 64, "decisions_per_s": 50}}
+
+
+def table(result: dict) -> str:
+    lines = [f"Law planner on {result['model']}, {result['device']} ({result['cpus']} cores); thought of at most "
+             f"{result['max_tokens']} tokens, action scored on the menu", "",
+             "| batch | prompt tokens | new tokens | decisions/s |", "|---|---|---|---|"]
+    for r in result["rows"]:
+        lines.append(f"| {r['batch']} | {r['prompt_tokens']:.0f} | {r['new_tokens']:.1f} | {r['decisions_per_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=None, help="a trained backbone folder (default: random weights)")
+    ap.add_argument("--batches", default="16,32,64")
+    ap.add_argument("--max-tokens", type=int, default=24)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--json", default=os.path.join(os.path.dirname(__file__), "results", "law_planner_throughput.json"))
+    args = ap.parse_args(argv)
+    result = run(args)
+    print(table(result))
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    tmp = args.json + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(result, f, indent=1)
+    os.replace(tmp, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
