@@ -281,6 +281,11 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
     table = markdown(summary, labels, asked)
     pngs = plot(summary, labels, k_keys, spec["output"])
     extra = studies(cfg, configs, spec["study_queries"], backends)
+    extra["thoughts"] = {}
+    for key, (_, vcfg) in configs.items():
+        laws_file = pipeline.inference_laws(vcfg)
+        laws = load_laws(laws_file) if vcfg.get("with_laws", True) and os.path.exists(laws_file) else None
+        extra["thoughts"][key] = S.thought_counts(pipeline.paths(vcfg)["eval"], laws)
     if len(seeded) > 1:  # Full and its seeds: complete runs (population draw, law subsample, SFT seed)
         means = [summary[k]["transport_rate"]["mean"] for k in seeded]
         extra["seeds"] = {"runs": seeded, "means": means, "mean": float(np.mean(means)),
@@ -341,6 +346,11 @@ def report_markdown(name: str, table: str, extra: dict, revision: str | None = N
         parts += ["| " + " | ".join([a] + [str(iv[c]["actions"].get(a, 0)) if c in iv else "—"
                                            for c in ("no_laws", "original", "replaced")]) + " |"
                   for a in actions] + [""]
+    if extra.get("thoughts"):
+        parts += ["## Thoughts in the evaluations\n",
+                  "| Row | model answers | truncated (no `Action:`) | citing one law |", "|---|---|---|---|"]
+        parts += [f"| {key} | {t['answers']} | {t['truncated']} | {t.get('citing', '—')} |"
+                  for key, t in extra["thoughts"].items()] + [""]
     if "seeds" in extra:
         sd = extra["seeds"]
         parts += ["## Complete runs across seeds\n",

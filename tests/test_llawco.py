@@ -290,6 +290,12 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     studies = results["studies"]
     assert set(studies["first_step_agreement"]) == {"full vs seed1"}
     assert sum(studies["intervention"]["original"]["actions"].values()) == 4
+    assert sum(studies["intervention"]["no_laws"]["actions"].values()) == 4  # the no-law baseline
+    assert studies["intervention"]["no_laws"]["cited"] == {"none": 4}
+    thoughts = studies["thoughts"]
+    assert set(thoughts) == set(v) and thoughts["full"]["answers"] > 0
+    assert thoughts["full"]["truncated"] == 0 and "citing" not in thoughts["no_laws"]
+    assert len(results["config_hash"]) == 16 and "config hash" in md and "## Thoughts in the evaluations" in md
     assert studies["intervention"]["law"] and studies["intervention"]["by"] == "Prioritize Containers"
     assert load_laws(str(out / "manual_laws" / "laws.yaml")) == load_laws(str(tmp_path / "manual.yaml"))
     mixed = stages.read_jsonl(str(out / "mixed_laws" / "reasons.jsonl"))
