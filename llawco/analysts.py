@@ -88,7 +88,9 @@ RULE_LAWS = {
     "chatter": ("Talk When Necessary", "Send a message only when it changes your partner's plan."),
 }
 PATTERNS = tuple(RULE_LAWS)
-# Which laws bear on a skill, in order: a step cites the first whose law is in the set (else none).
+# Which laws bear on a skill, in order: a step cites the first whose law is in the set, else the law
+# that bears on every action (only choose what can start now), else none.
+_ANY_ACTION = ("invalid",)
 _SKILL_PATTERNS = {
     "grasp_container": ("no_container",), "grasp_target": ("same_object", "no_container"),
     "explore": ("redundant_explore", "re_explore"), "go_to": ("wander", "redundant_explore"),
@@ -335,7 +337,7 @@ def relevant_law(action: str, laws: list[Law]) -> Law | None:
     """The law of the set that bears on an action (by the action's skill, see _SKILL_PATTERNS), or None."""
     skill = next((s for s, prefix in _SKILL_PREFIXES if action.startswith(prefix)), None)
     by_pattern = {pattern_of(l): l for l in laws}
-    for p in _SKILL_PATTERNS.get(skill, ()):
+    for p in _SKILL_PATTERNS.get(skill, ()) + _ANY_ACTION:
         if p in by_pattern:
             return by_pattern[p]
     return None

@@ -124,6 +124,11 @@ def test_short_thoughts_cite_a_law_and_a_fact_from_the_observation():
     # No law of the set bears on a transport: the thought cites none.
     assert relevant_law("transport objects I'm holding to the bed", laws) is None
     assert "Prioritize" not in analyst.reflect("", OBS, "transport objects I'm holding to the bed", laws)
+    # Regression: with no law for transports, every transport was dropped from the SFT data, and the
+    # tuned model never went to the bed. The law that bears on every action takes such steps.
+    general = laws + [Law("Check Before Acting", "Only choose actions that can start now.")]
+    assert relevant_law("transport objects I'm holding to the bed", general).name == "Check Before Acting"
+    assert relevant_law("go grasp container <bowl> (545)", general).name == "Prioritize Containers"
     assert state_fact(OBS, "left_in_hand") == "1914 frames left"
     assert state_fact("nothing to read", "small_trips") == "no state fact"
 
