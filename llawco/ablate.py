@@ -284,7 +284,8 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
     extra["thoughts"] = {}
     for key, (_, vcfg) in configs.items():
         laws_file = pipeline.inference_laws(vcfg)
-        laws = load_laws(laws_file) if vcfg.get("with_laws", True) and os.path.exists(laws_file) else None
+        thinks = pipeline.thinks(vcfg) and vcfg.get("student", "model") == "model"
+        laws = load_laws(laws_file) if thinks and os.path.exists(laws_file) else None
         extra["thoughts"][key] = S.thought_counts(pipeline.paths(vcfg)["eval"], laws)
     if len(seeded) > 1:  # Full and its seeds: complete runs (population draw, law subsample, SFT seed)
         means = [summary[k]["transport_rate"]["mean"] for k in seeded]
@@ -349,7 +350,7 @@ def report_markdown(name: str, table: str, extra: dict, revision: str | None = N
     if extra.get("thoughts"):
         parts += ["## Thoughts in the evaluations\n",
                   "| Row | model answers | truncated (no `Action:`) | citing one law |", "|---|---|---|---|"]
-        parts += [f"| {key} | {t['answers']} | {t['truncated']} | {t.get('citing', '—')} |"
+        parts += [f"| {key} | {t['answers']} | {t.get('truncated', '—')} | {t.get('citing', '—')} |"
                   for key, t in extra["thoughts"].items()] + [""]
     if "seeds" in extra:
         sd = extra["seeds"]

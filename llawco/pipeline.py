@@ -233,11 +233,11 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
         def build():
             counts.update(stages.reflect(traces, p["laws"], p["retained"], p["sft_data"], analyst,
                                          prompt_dir=cfg.get("prompt_dir"), agents=agents, answers=cfg["answers"],
-                                         with_laws=_thinks(cfg)))
+                                         with_laws=thinks(cfg)))
 
         ran = stages.cached_stage(p["sft_data"], [traces, p["laws"], p["retained"]],
                                   {**settings, "agents": agents, "answers": cfg["answers"],
-                                   "with_laws": _thinks(cfg)}, build)
+                                   "with_laws": thinks(cfg)}, build)
         report["reflect"] = counts if ran else "skipped"
     tuned = None
     if cfg["sft"] and ("sft" in wanted or "eval" in wanted):
@@ -256,7 +256,7 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     return report
 
 
-def _thinks(cfg: dict) -> bool:
+def thinks(cfg: dict) -> bool:
     """Whether the variant trains and plays the law-citing thought (w/o Laws and w/o thought do not)."""
     return cfg["with_laws"] and cfg.get("thought", True)
 
@@ -274,7 +274,7 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
             continue
         options = seat.setdefault("options", {})
         options.setdefault("answers", cfg["answers"])
-        if _thinks(cfg):
+        if thinks(cfg):
             options["laws"] = inference_laws(cfg)
             if cfg["rag"]:
                 options["examples"] = p["sft_data"]

@@ -127,18 +127,15 @@ if __name__ == "__main__":
 
 def thought_counts(eval_dir: str, laws: list[Law] | None = None) -> dict[str, int]:
     """How the LLM seats' answers in an evaluation's traces were formed: `answers` (decisions with a model
-    answer), `truncated` (no `Action:`: the thought ran out of tokens before the action), and with `laws`,
-    `citing` (thoughts that cite exactly one law of the set)."""
+    answer); for a row that thinks (`laws` given), `truncated` (no `Action:`: the thought ran out of
+    tokens before the action) and `citing` (thoughts that cite exactly one law of the set)."""
     answers = truncated = citing = 0
     for rec in load_records(eval_dir):
         for d in rec.decisions:
             if d.raw is None:
                 continue
             answers += 1
-            truncated += "Action:" not in d.raw
             if laws:
+                truncated += "Action:" not in d.raw
                 citing += cited_law(split_thought(d.raw)[0], laws) is not None
-    out = {"answers": answers, "truncated": truncated}
-    if laws:
-        out["citing"] = citing
-    return out
+    return {"answers": answers, **({"truncated": truncated, "citing": citing} if laws else {})}

@@ -295,6 +295,7 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     thoughts = studies["thoughts"]
     assert set(thoughts) == set(v) and thoughts["full"]["answers"] > 0
     assert thoughts["full"]["truncated"] == 0 and "citing" not in thoughts["no_laws"]
+    assert "truncated" not in thoughts["no_laws"]  # a ReAct answer has no thought to truncate
     assert len(results["config_hash"]) == 16 and "config hash" in md and "## Thoughts in the evaluations" in md
     assert studies["intervention"]["law"] and studies["intervention"]["by"] == "Prioritize Containers"
     assert load_laws(str(out / "manual_laws" / "laws.yaml")) == load_laws(str(tmp_path / "manual.yaml"))
