@@ -87,7 +87,7 @@ def test_llawco_cli_takes_overrides_after_the_config(capsys):
     assert main(["laws", "--config", CPU_DEMO, "k=0"]) == 2
     assert "cpu_demo.yaml: k: Input should be greater than 0 (got 0)" in capsys.readouterr().err
     assert main(["ablate", "--config", CPU_DEMO, "ablate.variants=[w/o all]"]) == 2
-    assert "ablate.variants.0: Input should be 'full', 'no_sft'" in capsys.readouterr().err
+    assert "ablate.variants.0: Input should be 'population', 'base', 'full', 'no_sft'" in capsys.readouterr().err
 
 
 def test_the_compilation_cache_is_on_by_default_and_can_be_moved_or_turned_off(tmp_path, monkeypatch):

@@ -244,3 +244,20 @@ def test_the_law_planner_talks_with_its_fixed_messages(tmp_path):
     assert first.command.skill == "send_message" and first.command.text == said
     with pytest.raises(ValueError, match="each message must be a non-empty text"):
         LLawCoPlanner(law_set=[Law("A", "b")], messages=["  "])
+
+
+def test_every_rules_config_builds_its_analyst():
+    """Regression: configs kept `max_break_rate` after the rules analyst dropped it, and failed only
+    when a run reached its analyst."""
+    import pathlib
+
+    from llawco import pipeline
+
+    configs = sorted((pathlib.Path(__file__).parents[1] / "configs" / "llawco").glob("*.yaml"))
+    built = 0
+    for path in configs:
+        cfg = pipeline.load_pipeline_config(str(path))
+        if cfg["analyst"]["kind"] == "rules":
+            assert isinstance(pipeline._analyst(cfg), RulesAnalyst), path.name
+            built += 1
+    assert built >= 3

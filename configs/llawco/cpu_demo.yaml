@@ -12,7 +12,7 @@ backbone:
 tau: 0.8
 k: 5
 answers: texts
-analyst: {kind: rules, thoughts: short, max_break_rate: 0.3}  # heuristic teams break a law in ~1 of 3 decisions: keep the better 40%
+analyst: {kind: rules, thoughts: short, max_breaks: 1}  # a team may break one law (above its median) and still count as aligned
 reflect_agents: [0]
 manual_laws: ../laws/manual.yaml
 # Full fine-tuning: a LoRA on this 1.1 M model did not learn the thought format in a CPU budget (measured).

@@ -6,7 +6,7 @@ run_dir: runs/llawco/heuristic_rules_tiny
 collect: {config: ../eval/collect_heuristic.yaml, overrides: [episodes=64]}
 tau: 0.8
 k: 5
-analyst: {kind: rules, max_break_rate: 0.3}  # heuristic teams break a law in ~1 of 3 decisions
+analyst: {kind: rules, max_breaks: 1}  # one law broken (above its median) is tolerated
 reflect_agents: [0]
 # The tiny model is untrained: its final norm trains beside the LoRA (a LoRA alone stalls on tied, frozen
 # embeddings) and goes into sft/base, which the LoRA-only adapter is served on.
