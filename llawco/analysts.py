@@ -243,19 +243,19 @@ class RulesAnalyst:
     def _who(self) -> str:
         return "the agents" if self.agents is None or len(self.agents) != 1 else T.AGENT_NAMES[self.agents[0]]
 
-    def failure_reason(self, rec: EpisodeRecord) -> str | None:
+    def _causes(self, rec: EpisodeRecord, opening: str) -> str | None:
+        """`opening`, who, and every salient pattern in words; None when no pattern is salient."""
         salient = self._salient(rec)
         if not salient:
             return None
         parts = [_REASON_TEXT[p].format(n=n) for p, n in salient]
-        return (f"The episode failed because {self._who()} " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+        return (f"{opening} {self._who()} " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+
+    def failure_reason(self, rec: EpisodeRecord) -> str | None:
+        return self._causes(rec, "The episode failed because")
 
     def success_lesson(self, rec: EpisodeRecord) -> str | None:
-        salient = self._salient(rec)
-        if not salient:
-            return None
-        parts = [_REASON_TEXT[p].format(n=n) for p, n in salient]
-        return (f"The team succeeded, but {self._who()} " + "; ".join(parts) + ".")[:MAX_REASON_CHARS]
+        return self._causes(rec, "The team succeeded, but")
 
     def summarize(self, reasons: list[tuple[str, str]], k: int) -> list[Law]:
         """Laws for the patterns behind the reasons, ranked by failure count or by lift, with the episodes
