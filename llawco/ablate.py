@@ -114,10 +114,7 @@ def seed_changes(cfg: dict, seed: int) -> dict:
     if cfg.get("sft"):
         changes["sft"] = {**cfg["sft"], "seed": seed}
     if cfg.get("collect") and not cfg.get("traces"):
-        from agents.config import load_config
-
-        collect_cfg = load_config(cfg["collect"]["config"], cfg["collect"].get("overrides", []))
-        seats = [i for i, a in enumerate(collect_cfg["agents"]) if a["planner"] == "population"]
+        seats = [i for i, _ in pipeline.population_seats(cfg)]
         if seats:
             extra = [f"agents.{i}.options.seed={seed}" for i in seats]
             changes.update(traces=None, collect={**cfg["collect"], "overrides": list(cfg["collect"].get("overrides", [])) + extra})

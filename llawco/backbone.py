@@ -86,6 +86,7 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
     system = react.system()
     rng = random.Random(seed)
     thinker = RulesAnalyst()
+    law_planner = LLawCoPlanner(law_set=laws, answers=answers, prompt_dir=prompt_dir) if laws else None
     rows = []
     for rec in load_records(traces):
         for d in rec.decisions:
@@ -102,8 +103,7 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
                 subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
                 if law is not None:
                     subset.insert(rng.randint(0, len(subset)), law)
-                    planner = LLawCoPlanner(law_set=subset, answers=answers, prompt_dir=prompt_dir)
-                    user = planner.user_prompt(d.prompt, d.agent)
+                    user = law_planner.user_prompt(d.prompt, d.agent, subset)
                     content = f"Thought: {thinker.reflect('', d.prompt, d.choice.text, subset)}\nAction: {answer}"
             rows.append({"episode_id": rec.episode_id, "agent": d.agent,
                          "messages": [{"role": "system", "content": system},

@@ -53,13 +53,14 @@ def habit_mix(records, keep: set[str] | None, agents: tuple[int, ...] | None) ->
     return {h: sum(h in hs for hs in rows) / len(rows) for h in HABITS}, len(rows)
 
 
-def _population_seat(collect_cfg: dict) -> Population:
-    seats = [H.Seat(s["planner"], s.get("backend"), dict(s.get("options") or {})) for s in collect_cfg["agents"]]
-    pops = [H.jax_entry(s) for s in seats if s.planner == "population"]
-    if not pops:
+def _population(cfg: dict) -> Population:
+    """The collection's (first) population seat as a Population."""
+    seats = pipeline.population_seats(cfg)
+    if not seats:
         raise ValueError("ceiling: the collection has no population seat: the ceiling imitates habit frequencies "
                          "(collect with planner: population)")
-    return pops[0]
+    s = seats[0][1]
+    return H.jax_entry(H.Seat(s["planner"], s.get("backend"), dict(s.get("options") or {})))
 
 
 def _team(eval_cfg: dict, student: Population) -> tuple:
@@ -73,18 +74,18 @@ def _team(eval_cfg: dict, student: Population) -> tuple:
     return tuple(out)
 
 
-def mixes(cfg: dict, progress: bool = True) -> dict[str, dict]:
+def mixes(cfg: dict, population: Population | None = None, progress: bool = True) -> dict[str, dict]:
     """{row: {label, mix, pairs, kept}} for the ceiling's own rows and every variant of the ablate section:
-    the habit mix each one imitates (its selection stages run, cached)."""
+    the habit mix each one imitates (its selection stages run, cached). `population`: the collection's
+    population seat, whose own mix is the `population` row."""
     traces = pipeline.collect(cfg)
     records = load_records(traces)
     loaded = {traces: records}
     agents = tuple(cfg["reflect_agents"]) if cfg["reflect_agents"] is not None else None
-    collect_cfg = load_config(cfg["collect"]["config"], cfg["collect"].get("overrides", [])) if cfg["collect"] else None
     out: dict[str, dict] = {}
-    if collect_cfg is not None:
-        pop = _population_seat(collect_cfg)
-        out["population"] = {"label": ROWS["population"], "mix": dict(pop.prevalence), "pairs": None, "kept": None}
+    if population is not None:
+        out["population"] = {"label": ROWS["population"], "mix": dict(population.prevalence), "pairs": None,
+                             "kept": None}
     everything, n = habit_mix(records, None, agents)
     out["base"] = {"label": ROWS["base"], "mix": everything, "pairs": n, "kept": len(records)}
     for key, (label, vcfg) in ablate.variant_configs(cfg).items():
@@ -112,10 +113,10 @@ def ceiling(cfg: dict, split: str | None = None, count: int | None = None, start
     if not cfg.get("eval"):
         raise ValueError("ceiling: the config needs an eval section (the episodes and the partner)")
     t0 = time.perf_counter()
-    rows = mixes(cfg, progress)
+    template = _population(cfg) if cfg["collect"] else None
+    rows = mixes(cfg, template, progress)
+    template = template or Population()
     eval_cfg = load_config(cfg["eval"]["config"], cfg["eval"].get("overrides", []))
-    collect_cfg = load_config(cfg["collect"]["config"], cfg["collect"].get("overrides", [])) if cfg["collect"] else None
-    template = _population_seat(collect_cfg) if collect_cfg else Population()
     ids = episodes.split_ids(split or eval_cfg["split"], count or eval_cfg["episodes"],
                              eval_cfg["start"] if start is None else start)
     params = world_params(eval_cfg["world"])
@@ -135,16 +136,6 @@ def ceiling(cfg: dict, split: str | None = None, count: int | None = None, start
                                               "start": eval_cfg["start"] if start is None else start},
             "partner": [s["planner"] for s in eval_cfg["agents"]], "seconds": round(time.perf_counter() - t0, 1),
             "rows": rows}
-
-
-def separated(result: dict, rows: tuple[str, ...] = ("no_filter", "base")) -> dict[str, bool]:
-    """Whether Full's ceiling is above each named row's by more than twice the paired CI."""
-    out = {}
-    for key in rows:
-        vs = result["rows"].get(key, {}).get("vs_full")
-        if vs is not None:
-            out[key] = -vs["diff"] > 2 * vs["ci95"]
-    return out
 
 
 def markdown(result: dict) -> str:

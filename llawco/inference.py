@@ -41,9 +41,11 @@ class LLawCoPlanner(LLMPlanner):
         if self._index is not None:
             self._example = load_template(self.example_template, self.prompt_dir)
 
-    def user_prompt(self, observation: str, agent: int = 0) -> str:
-        """The user turn: laws and observation (reflection writes SFT data with this very prompt)."""
-        return self._action.safe_substitute(observation=observation, laws=self._laws_text, agent=agent,
+    def user_prompt(self, observation: str, agent: int = 0, law_set: list[Law] | None = None) -> str:
+        """The user turn: laws and observation (reflection writes SFT data with this very prompt).
+        `law_set` replaces the planner's laws in this prompt only (the backbone's drawn law subsets)."""
+        laws = self._laws_text if law_set is None else laws_text(law_set)
+        return self._action.safe_substitute(observation=observation, laws=laws, agent=agent,
                                             answer_rule=self.answer_rule, answer_slot=self.answer_slot)
 
     def _with_example(self, user: str, observation: str) -> str:

@@ -299,14 +299,20 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
     return eval_cfg
 
 
+def population_seats(cfg: dict) -> list[tuple[int, dict]]:
+    """(index, seat) of every population seat of the pipeline's collection config ([] without one)."""
+    if not cfg.get("collect"):
+        return []
+    collect_cfg = load_config(cfg["collect"]["config"], list(cfg["collect"].get("overrides", [])))
+    return [(i, s) for i, s in enumerate(collect_cfg["agents"]) if s["planner"] == "population"]
+
+
 def _population_eval(cfg: dict, eval_cfg: dict) -> dict:
     """The eval config with its LLM seats played by the collection's population seat (no backend left)."""
-    if not cfg.get("collect"):
+    seats = population_seats(cfg)
+    if not seats:
         raise ValueError("student: population needs a collect section whose config has a population seat")
-    collect_cfg = load_config(cfg["collect"]["config"], list(cfg["collect"].get("overrides", [])))
-    seat = next((s for s in collect_cfg["agents"] if s["planner"] == "population"), None)
-    if seat is None:
-        raise ValueError(f"student: population: {cfg['collect']['config']} has no population seat")
+    seat = seats[0][1]
     jax_seats = set(_JAX_PLANNERS)
     eval_cfg["agents"] = [s if s["planner"] in jax_seats else dict(seat) for s in eval_cfg["agents"]]
     eval_cfg["backends"] = {}
