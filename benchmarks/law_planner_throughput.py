@@ -65,13 +65,21 @@ def run(args) -> dict:
     requests = law_requests(max(batches), args.max_tokens)
     with tempfile.TemporaryDirectory() as tmp:
         model = args.model or make_tiny_model(os.path.join(tmp, "model"), episodes=8, rounds=8)
-        backend = build_backends({"m": {"type": "hf", "model": model, "batch_size": max(batches),
-                                        "allowed_decoding": "greedy"}})["m"]
+        spec = {"type": "hf", "model": model, "batch_size": max(batches), "allowed_decoding": "greedy"}
+        backends = build_backends({"shared": spec, "whole": {**spec, "share_prefix": False}})
+        prompts = [backends["shared"].tokenizer(backends["shared"].prompt_text(r), add_special_tokens=False)["input_ids"]
+                   for r in requests]
         rows = []
         for b in batches:
-            r = measure(backend, requests, b, args.repeats)
-            rows.append(r)
-            print(f"batch {b}: {r['decisions_per_s']:.1f} decisions/s", file=sys.stderr)
+            # Side by side, the order alternating by batch: the prefix run once and shared, and whole prompts.
+            modes = ("shared", "whole") if len(rows) % 2 == 0 else ("whole", "shared")
+            got = {m: measure(backends[m], requests, b, args.repeats) for m in modes}
+            head = len(os.path.commonprefix([tuple(p) for p in prompts[:b]]))
+            rows.append({**got["shared"], "shared_tokens": head,
+                         "whole_decisions_per_s": got["whole"]["decisions_per_s"],
+                         "ratio": got["shared"]["decisions_per_s"] / got["whole"]["decisions_per_s"]})
+            print(f"batch {b}: {rows[-1]['decisions_per_s']:.1f} decisions/s with the shared prefix, "
+                  f"{rows[-1]['whole_decisions_per_s']:.1f} without", file=sys.stderr)
     return {"date": time.strftime("%Y-%m-%d"), "device": f"{platform.processor() or platform.machine()} CPU",
             "cpus": os.cpu_count(), "model": args.model or "random weights, backbone shape (128 x 4)",
             "max_tokens": args.max_tokens, "rows": rows, "goal": {"batch": 64, "decisions_per_s": 50}}
@@ -80,9 +88,11 @@ def run(args) -> dict:
 def table(result: dict) -> str:
     lines = [f"Law planner on {result['model']}, {result['device']} ({result['cpus']} cores); thought of at most "
              f"{result['max_tokens']} tokens, action scored on the menu", "",
-             "| batch | prompt tokens | new tokens | decisions/s |", "|---|---|---|---|"]
+             "| batch | prompt tokens | shared prefix tokens | new tokens | decisions/s | without sharing | ratio |",
+             "|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        lines.append(f"| {r['batch']} | {r['prompt_tokens']:.0f} | {r['new_tokens']:.1f} | {r['decisions_per_s']:.1f} |")
+        lines.append(f"| {r['batch']} | {r['prompt_tokens']:.0f} | {r['shared_tokens']} | {r['new_tokens']:.1f} | "
+                     f"{r['decisions_per_s']:.1f} | {r['whole_decisions_per_s']:.1f} | {r['ratio']:.2f}x |")
     return "\n".join(lines)
 
 

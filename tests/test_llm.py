@@ -1,5 +1,6 @@
 """Backends: hf (tiny model built here), cache, openai over real HTTP against `agents serve`."""
 
+import dataclasses
 import threading
 
 import pytest
@@ -125,6 +126,51 @@ def test_think_then_choose_in_one_decoding_loop(tiny_model):
         thought, _, answer = r.text.rpartition("Action: ")
         assert answer in options and r.finish_reason == "choice" and "Action:" not in thought
         assert r.completion_tokens <= req.sampling.max_tokens + 20
+
+
+def test_shared_prefix_runs_once_and_changes_no_answer(tiny_model):
+    """A batch whose prompts share the system prompt and the laws runs that prefix once and repeats its
+    cache: thoughts, sampled or greedy, and the answers are those of the whole prompts run apart."""
+    from agents.llm import hf as hf_module
+    from llawco.analysts import RULE_LAWS
+    from llawco.inference import LLawCoPlanner
+    from llawco.laws import Law
+    from agents.planners import Decision
+
+    greedy = HFBackend(tiny_model, batch_size=4, allowed_decoding="greedy")
+    planner = LLawCoPlanner(law_set=[Law(n, t) for n, t in list(RULE_LAWS.values())[:5]], constrained=True,
+                            answers="texts")
+    options = ("go to <Kitchen> (2000)", "go to <Office> (1000)", "explore current room <Bedroom> (3000)")
+    reqs = []
+    for i in range(6):
+        r = planner.action_request(Decision("ep", 0, i, f"frame {i * 40}/3000\nroom {'<Kitchen> ' * (i + 1)}", i))
+        reqs.append(dataclasses.replace(r, sampling=Sampling(temperature=0.0 if i % 2 else 0.9, max_tokens=3 + i),
+                                        seed=i, allowed=options, answer_after="Action:"))
+    prompts = [greedy._encode(greedy.prompt_text(r)) for r in reqs]
+    assert hf_module._shared_prefix(prompts) >= hf_module.MIN_SHARED_PREFIX  # the shared path is taken
+    # The next-token logits after the prefix's repeated cache equal those of each whole prompt.
+    import torch
+
+    past, ids, mask, position = greedy._start(prompts)
+    with torch.no_grad():
+        logits = greedy.model(input_ids=ids, attention_mask=mask, position_ids=position, cache=past,
+                              use_cache=True, logits_to_keep=1).logits[:, -1]
+        for row, p in enumerate(prompts):
+            alone = greedy.model(input_ids=torch.tensor([p])).logits[0, -1]
+            torch.testing.assert_close(logits[row], alone, atol=1e-4, rtol=1e-4)
+    shared = [(r.text, r.completion_tokens) for r in greedy.generate(reqs)]
+    whole = HFBackend(tiny_model, batch_size=4, allowed_decoding="greedy", share_prefix=False)
+    assert shared == [(r.text, r.completion_tokens) for r in whole.generate(reqs)]
+    assert shared == [(greedy.generate([r])[0].text, greedy.generate([r])[0].completion_tokens) for r in reqs]
+
+
+def test_shared_prefix_leaves_every_prompt_a_token_of_its_own():
+    from agents.llm.hf import _shared_prefix
+
+    assert _shared_prefix([[1, 2, 3], [1, 2, 3]]) == 2
+    assert _shared_prefix([[1, 2, 3, 4], [1, 2, 5], [1, 2, 3]]) == 2
+    assert _shared_prefix([[7], [7, 8]]) == 0
+    assert _shared_prefix([[1, 2], [3, 4]]) == 0
 
 
 def test_cache_hits_and_skips_unseeded_samples(tmp_path):

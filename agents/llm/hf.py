@@ -8,6 +8,8 @@
   no parse failure is possible. `allowed_decoding: greedy` instead decodes greedily through the prefix tree
   of the allowed answers (what vLLM's `choice` does): one short batched decode, stopping as soon as one
   answer is left, and no bias towards short answers from an uncertain model.
+- Rows of a batch that share a long prompt prefix (a law planner's system prompt and laws) run it once
+  and share its KV cache (`share_prefix`, on by default); the answers are those of the whole prompts.
 - An optional peft LoRA adapter is loaded on top of the base model.
 """
 
@@ -23,6 +25,23 @@ from typing import Sequence
 import torch
 
 from agents.llm.base import BackendError, Request, Response
+
+
+# Below this many shared tokens a batch is run whole: the extra pass over the prefix saves too little.
+MIN_SHARED_PREFIX = 16
+
+
+def _shared_prefix(prompts: list[list[int]]) -> int:
+    """The length of the token prefix all prompts share, leaving every prompt at least one token of its
+    own (the first logits come from the rows' own tokens)."""
+    n = min(len(p) for p in prompts) - 1
+    first = prompts[0]
+    for p in prompts[1:]:
+        k = 0
+        while k < n and p[k] == first[k]:
+            k += 1
+        n = k
+    return max(n, 0)
 
 
 def _generator(seed: int | None) -> torch.Generator:
@@ -97,10 +116,12 @@ def check_adapter_base(adapter: str, model: str) -> None:
 
 class HFBackend:
     def __init__(self, model: str, adapter: str | None = None, batch_size: int = 32, device: str = "cpu",
-                 dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score"):
+                 dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score",
+                 share_prefix: bool = True):
         if allowed_decoding not in ("score", "greedy"):
             raise ValueError(f"hf allowed_decoding must be score or greedy, got {allowed_decoding!r}")
         self.allowed_decoding = allowed_decoding
+        self.share_prefix = bool(share_prefix)  # run a batch's shared prompt prefix once (see _start)
         from transformers import AutoModelForCausalLM, AutoTokenizer
 
         check_model_path(model)
@@ -193,7 +214,7 @@ class HFBackend:
         then the marker is fed if it was not written; then the answer is decoded greedily through the
         prefix tree of the row's allowed answers. No second pass over the prompt."""
         n, pad = len(prompts), self.tokenizer.pad_token_id
-        ids, mask = self._padded(prompts)
+        past, step_ids, mask, position = self._start(prompts)
         gens = [_generator(r.seed) for r in requests]
         phase = ["think"] * n  # think -> force (feed the marker) -> choose -> done
         thought: list[list[int]] = [[] for _ in range(n)]
@@ -201,8 +222,6 @@ class HFBackend:
         options: list[list[list[int]] | None] = [None] * n
         alive: list[list[int]] = [[] for _ in range(n)]
         depth = [0] * n
-        past, step_ids = None, ids
-        position = (mask.cumsum(-1) - 1).clamp(min=0)
         while True:
             for row, r in enumerate(requests):  # rows whose answer is already decided need no forward
                 if phase[row] == "choose" and options[row] is None:
@@ -273,6 +292,24 @@ class HFBackend:
             mask[row, width - len(p):] = 1
         return ids.to(self.device), mask.to(self.device)
 
+    @torch.no_grad()
+    def _start(self, prompts: list[list[int]]):
+        """(cache, input ids, attention mask, positions) to start a decoding loop on a batch. When the rows
+        share a long prefix (the system prompt and the laws of a law planner's batch), it is run once and
+        its cache repeated for every row; each row's rest follows it, left padded, so the pads sit between
+        the prefix and the rest, masked out, and positions continue the prefix. Without a shared prefix:
+        no cache, the whole prompts left padded."""
+        shared = _shared_prefix(prompts) if self.share_prefix and len(prompts) > 1 else 0
+        if shared < MIN_SHARED_PREFIX:
+            ids, mask = self._padded(prompts)
+            return None, ids, mask, (mask.cumsum(-1) - 1).clamp(min=0)
+        head = torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device)
+        past = self.model(input_ids=head, use_cache=True, logits_to_keep=1).cache
+        past.batch_repeat_interleave(len(prompts))
+        ids, rest = self._padded([p[shared:] for p in prompts])
+        mask = torch.cat([torch.ones((len(prompts), shared), dtype=torch.long, device=self.device), rest], 1)
+        return past, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0)
+
     def _finish(self, tokens: list[int], request: Request, prompt_len: int) -> Response:
         """Cut at the first stop token and stop string."""
         reason = "length"
@@ -308,12 +345,10 @@ class HFBackend:
     def _generate_sampled(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
         """Our own decoding loop: each row samples from its own generator, seeded by its request."""
         n, pad = len(prompts), self.tokenizer.pad_token_id
-        ids, mask = self._padded(prompts)
+        past, step_ids, mask, position = self._start(prompts)
         gens = [_generator(r.seed) for r in requests]
         produced: list[list[int]] = [[] for _ in range(n)]
         finished = [False] * n
-        past, step_ids = None, ids
-        position = (mask.cumsum(-1) - 1).clamp(min=0)
         for _ in range(max(r.sampling.max_tokens for r in requests)):
             outputs = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position,
                                  cache=past, use_cache=True, logits_to_keep=1)
@@ -377,9 +412,7 @@ class HFBackend:
             options = [self._answer_tokens(allowed[q], spaces[q]) for q in chunk]
             alive = [list(range(len(o))) for o in options]  # answers still consistent with what was decoded
             depth = 0
-            ids, mask = self._padded([prompts[q] for q in chunk])
-            position = (mask.cumsum(-1) - 1).clamp(min=0)
-            past, step_ids = None, ids
+            past, step_ids, mask, position = self._start([prompts[q] for q in chunk])
             while True:
                 pending = [r for r in range(len(chunk)) if len(alive[r]) > 1]
                 if not pending:
