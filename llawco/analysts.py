@@ -362,23 +362,34 @@ def _held(hand: str) -> tuple[int, bool]:
 
 def state_fact(observation: str, pattern: str | None) -> str:
     """One short fact read from an observation (the `compact` rendering) that the law's pattern turns on:
-    what the hands hold, how many rooms are left to explore, or how many frames are left."""
+    what the hands hold (what can start now depends on it), how many rooms are left to explore, or
+    whether time is short (the last fifth of the budget, as the `left_in_hand` detector counts it). Facts
+    are read or compared, never computed: a small model copies "holding 1 target" from the hands it is
+    shown, but a frame count to subtract came out as one memorised number for every state."""
     hold = _HOLD.search(observation)
     frame = _FRAME.search(observation)
     rooms_line = observation.split("rooms:", 1)[1].split("\n", 1)[0] if "rooms:" in observation else ""
     statuses = _ROOM_STATUS.findall(rooms_line)
-    if pattern in ("small_trips", "no_container", "same_object") and hold:
+    if pattern in ("small_trips", "no_container", "same_object", "invalid") and hold:
         hands = [_held(h) for h in hold.group(1).split("|")]
         n, container = sum(t for t, _ in hands), any(c for _, c in hands)
         if not n and not container:
             return "hands empty"
         return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
-    if pattern in ("redundant_explore", "re_explore", "wander", "idle") and statuses:
+    if pattern in ("redundant_explore", "re_explore", "wander", "idle", "chatter") and statuses:
         left = sum(s != "all" for s in statuses)
         return f"{left} room{'s' if left != 1 else ''} left to explore"
     if frame:
-        return f"{int(frame.group(2)) - int(frame.group(1))} frames left"
+        late = int(frame.group(1)) >= int(frame.group(2)) * 4 // 5
+        return "time is short" if late else "time enough"
     return "no state fact"
+
+
+# Every form state_fact writes (counts up to a full load, rooms up to a large house): a tokenizer's corpus
+# takes them so that a fact costs few tokens.
+STATE_FACTS = (("hands empty", "time is short", "time enough")
+               + tuple(f"holding {n} target{'s' if n != 1 else ''}{c}" for n in range(5) for c in ("", " in a container"))
+               + tuple(f"{n} room{'s' if n != 1 else ''} left to explore" for n in range(13)))
 
 
 def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:
@@ -401,5 +412,5 @@ def make_analyst(kind: str, backend=None, prompt_dir: str | None = None, samplin
     raise ValueError(f"unknown analyst {kind!r}; allowed: rules, llm")
 
 
-__all__ = ["LLMAnalyst", "PatternStats", "RulesAnalyst", "RULE_LAWS", "detect_patterns", "make_analyst", "relevant_law",
-           "state_fact"]
+__all__ = ["LLMAnalyst", "PatternStats", "RulesAnalyst", "RULE_LAWS", "STATE_FACTS", "detect_patterns", "make_analyst",
+           "relevant_law", "state_fact"]

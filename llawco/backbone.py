@@ -24,7 +24,7 @@ from agents.planners import LLMPlanner
 from jaxworld.config import Section
 from llawco import stages
 from llawco.sections import RunSection
-from llawco.analysts import RULE_LAWS, RulesAnalyst, relevant_law
+from llawco.analysts import RULE_LAWS, STATE_FACTS, RulesAnalyst, relevant_law
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, laws_text, load_laws
 from llawco.sft import SFTConfig, SFTSettings, train
@@ -124,7 +124,7 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
 
     m = cfg["model"]
     laws = law_pool(manual_laws)
-    law_lines = [laws_text(laws)] + [f"Thought: {l.name} | " for l in laws]
+    law_lines = [laws_text(laws)] + [f"Thought: {l.name} | {fact}" for l in laws for fact in STATE_FACTS]
     base = make_tiny_model(os.path.join(out, "init"), episodes=m["episodes"], rounds=m["rounds"],
                            vocab_size=m["vocab_size"], hidden=m["hidden"], layers=m["layers"], seed=cfg["seed"],
                            extra_texts=tuple(law_lines))

@@ -129,7 +129,12 @@ def test_short_thoughts_cite_a_law_and_a_fact_from_the_observation():
     general = laws + [Law("Check Before Acting", "Only choose actions that can start now.")]
     assert relevant_law("transport objects I'm holding to the bed", general).name == "Check Before Acting"
     assert relevant_law("go grasp container <bowl> (545)", general).name == "Prioritize Containers"
-    assert state_fact(OBS, "left_in_hand") == "1914 frames left"
+    # Facts are copied or compared, never computed: the hands for what can start now, the time phase.
+    assert state_fact(OBS, "invalid") == "holding 1 target"
+    assert state_fact(OBS, "chatter") == "2 rooms left to explore"
+    assert state_fact(OBS, "left_in_hand") == "time enough"
+    assert state_fact(OBS.replace("frame 1086/3000", "frame 2400/3000"), "left_in_hand") == "time is short"
+    assert state_fact(OBS.replace("frame 1086/3000", "frame 2399/3000"), None) == "time enough"
     assert state_fact("nothing to read", "small_trips") == "no state fact"
 
 
