@@ -121,6 +121,34 @@ def seed_changes(cfg: dict, seed: int) -> dict:
     return changes
 
 
+_BUILT = ("analyze", "laws", "select", "reflect", "sft")  # the stages that report "skipped" when cached
+
+
+def _complete(eval_dir: str) -> bool:
+    """Whether an evaluation has results for every episode it asked for (a rerun then only reads them)."""
+    try:
+        with open(os.path.join(eval_dir, "results.json")) as f:
+            results = json.load(f)
+    except (OSError, ValueError):
+        return False
+    return len(results.get("episodes", [])) >= results.get("asked", 1 << 30)
+
+
+def _row_seconds(eval_dir: str, seconds: float, rebuilt: bool) -> float:
+    """A row's wall time: this run's when it built or evaluated anything (then saved beside the results),
+    else the time saved when it was built, so that a cached rerun does not report its own second. (Full's
+    chain runs before the ablations, in `llawco ablate`'s "full chain" time: its row counts reading it.)"""
+    path = os.path.join(eval_dir, "row_seconds.json")
+    if not rebuilt and os.path.exists(path):
+        try:
+            with open(path) as f:
+                return float(json.load(f)["seconds"])
+        except (OSError, ValueError, KeyError):
+            return seconds
+    write_text_atomic(path, json.dumps({"seconds": seconds}))
+    return seconds
+
+
 def _episodes(eval_dir: str) -> tuple[dict[str, dict], int]:
     """The scored episodes of an evaluation (backend errors left out) and how many it asked for."""
     with open(os.path.join(eval_dir, "results.json")) as f:
@@ -267,10 +295,13 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
     for key, (label, vcfg) in configs.items():
         if progress:
             print(f"== {label} ({key})")
+        eval_dir = pipeline.paths(vcfg)["eval"]
+        done_before = _complete(eval_dir)
         t0 = time.perf_counter()
-        pipeline.run(vcfg, ("analyze", "laws", "select", "reflect", "sft", "eval"), backends=backends)
-        timing[key] = round(time.perf_counter() - t0, 1)
-        rows[key], asked[key] = _episodes(pipeline.paths(vcfg)["eval"])
+        report = pipeline.run(vcfg, ("analyze", "laws", "select", "reflect", "sft", "eval"), backends=backends)
+        timing[key] = _row_seconds(eval_dir, round(time.perf_counter() - t0, 1),
+                                   rebuilt=not done_before or any(report.get(s, "skipped") != "skipped" for s in _BUILT))
+        rows[key], asked[key] = _episodes(eval_dir)
         labels[key] = label
     summary = summarize(rows)
     seeded = [k for k in configs if k == "full" or k.startswith("seed")]

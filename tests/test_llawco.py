@@ -303,6 +303,9 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     assert any(not r["failed"] for r in mixed) and any(r["failed"] for r in mixed)
     again = ablate.run(cfg, backends=backends, progress=False)  # everything cached: the same table
     assert again["table"] == results["table"]
+    # Regression: a cached rerun reported its own second as each row's wall time; it keeps the build's.
+    assert {k: r["seconds"] for k, r in again["variants"].items()} == {k: r["seconds"] for k, r in v.items()}
+    assert all(os.path.exists(os.path.join(r["eval"], "row_seconds.json")) for r in v.values())
 
 
 def test_paired_differences_to_full():
