@@ -4,14 +4,15 @@
 
 The config's `ablate` section names the variants, the K values and the law-induction seeds:
 
-    ablate: {variants: [full, no_sft, ...], k: [3, 5, 10], seeds: [1, 2]}
+    ablate: {variants: [full, no_sft, ...], k: [3, 5, 10], seeds: [1, 2], planners: [react, roco, ...]}
 
 Full is the chain of the config itself (its artifacts are reused). Every other variant is the same config
 with a few keys changed (`VARIANTS`), run in its own folder under `<run_dir>/ablations/`, from the same
 traces and backbone; adapters are cached by their training data, so variants whose data agree train once.
-Writes `ablations.json`, `ablations.md` (one table: Comp. and Succ. with 95% CIs, and the paired
-differences to Full over the shared episodes; law stability across seeds; law frequency; the intervention
-study) and two plots (`ablations.png`: variants as bars; `k_sweep.png`: K as a line).
+`planners` play the backbone before SFT with other LLM planners (ReAct is the `base` row), beside Full.
+Writes `ablations.json`, `ablations.md` (the table: Comp., Succ., Steps, Talk and Invalid with 95% CIs,
+and the paired differences to Full over the shared episodes; the planners' table; law stability
+across seeds; law frequency; the intervention study) and two plots (`ablations.png`: variants as bars; `k_sweep.png`: K as a line).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from agents.results import git_revision
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
 from llawco.traces import load_records
-from llawco.sections import VARIANTS, AblateConfig
+from llawco.sections import PLANNERS, VARIANTS, AblateConfig
 
 # (metric, column, decimals): the rates first (plotted, differenced to Full), then the counts per episode.
 METRICS = (("transport_rate", "Comp.", 3), ("success", "Succ.", 3), ("decisions", "Steps", 1),
@@ -103,7 +104,17 @@ def variant_configs(cfg: dict) -> dict[str, tuple[str, dict]]:
             out[key] = (f"K = {k}", derive(key, {"k": k}))
     for s in spec["seeds"]:
         out[f"seed{s}"] = (f"Full, seed {s}", derive(f"seed{s}", seed_changes(cfg, s)))
+    for name in spec["planners"]:
+        # ReAct on the backbone is the `base` row: the same folder, so its evaluation is shared.
+        folder = "base" if name == "react" else f"planner_{name}"
+        out[f"planner_{name}"] = (f"{PLANNERS[name]} (backbone)",
+                                  derive(folder, {**VARIANTS["base"][1], "planner": name}))
     return out
+
+
+def planner_keys(keys) -> list[str]:
+    """The rows of the planners table (the planners on the backbone), in order."""
+    return [k for k in keys if k.startswith("planner_")]
 
 
 def seed_changes(cfg: dict, seed: int) -> dict:
@@ -306,8 +317,14 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
     summary = summarize(rows)
     seeded = [k for k in configs if k == "full" or k.startswith("seed")]
     k_keys = sorted((int(key[1:]), key) for key in configs if key.startswith("k") and key[1:].isdigit())
-    table = markdown(summary, labels, asked)
-    pngs = plot(summary, labels, k_keys, spec["output"])
+    planners = planner_keys(configs)
+    main = {k: v for k, v in summary.items() if k not in planners}
+    table = markdown(main, labels, asked)
+    if planners:
+        others = {k: summary[k] for k in planners + ["full"] if k in summary}
+        table += ("\n\n**The planners on the same CPU backbone** (before SFT; LLawCo is Full), the same test "
+                  "episodes:\n\n" + markdown(others, {**labels, "full": "LLawCo (Full)"}, asked))
+    pngs = plot(main, labels, k_keys, spec["output"])
     extra = studies(cfg, configs, spec["study_queries"], backends)
     extra["thoughts"] = {}
     for key, (_, vcfg) in configs.items():

@@ -89,7 +89,7 @@ def mixes(cfg: dict, population: Population | None = None, progress: bool = True
     everything, n = habit_mix(records, None, agents)
     out["base"] = {"label": ROWS["base"], "mix": everything, "pairs": n, "kept": len(records)}
     for key, (label, vcfg) in ablate.variant_configs(cfg).items():
-        if key in ROWS:
+        if key in ROWS or ablate.planner_keys([key]):  # a planner on the backbone imitates no data of its own
             continue
         if not vcfg.get("sft"):
             out[key] = {**out["base"], "label": label}

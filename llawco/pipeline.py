@@ -22,7 +22,7 @@ from llawco import backbone, stages
 from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
 from llawco.laws import load_laws, save_laws
-from llawco.sections import AblateConfig, RunSection
+from llawco.sections import PLANNERS, AblateConfig, RunSection
 from llawco.sft import SFTConfig, SFTSettings, learned_settings, served_base, train
 
 class AnalystConfig(pydantic.BaseModel):
@@ -59,6 +59,8 @@ class PipelineConfig(Section):
     law_sample: float = pydantic.Field(0.8, gt=0.0, le=1.0)
     with_laws: bool = True  # False: w/o Laws (ReAct prompt, no law-citing thought)
     thought: bool = True  # False: the law-aligned selection, trained and played without a thought (ReAct)
+    # The planner a law seat plays when it is not law-guided (w/o Laws, the backbone rows)
+    planner: Literal[tuple(PLANNERS)] = "react"  # type: ignore[valid-type]
     # Who plays the LLM seats in the evaluation: the model, or the collection's population seat (the
     # behaviour policies themselves, the study's `population` row).
     student: Literal["model", "population"] = "model"
@@ -279,7 +281,7 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
             if cfg["rag"]:
                 options["examples"] = p["sft_data"]
         else:
-            seat["planner"] = "react"
+            seat["planner"] = cfg.get("planner", "react")
             options.pop("laws", None)
         backend = eval_cfg["backends"].get(seat.get("backend"), {})
         if backend.get("type") == "openai" and tuned:

@@ -33,11 +33,17 @@ VARIANTS: dict[str, tuple[str, dict]] = {
 }
 
 
+# The LLM planners that play the backbone before SFT beside LLawCo (the second table of the ablations).
+PLANNERS: dict[str, str] = {"react": "ReAct", "roco": "RoCo", "coela": "CoELA", "commpartnr": "CommPARTNR"}
+
+
 class AblateConfig(Section):
     """The `ablate` section: which variants, K values and law-induction seeds run beside Full."""
 
     variants: list[Literal[tuple(VARIANTS)]] = list(VARIANTS)  # type: ignore[valid-type]
     k: list[pydantic.PositiveInt] = [3, 5, 10]
     seeds: list[int] = []
+    # Planners on the same backbone (before SFT) beside LLawCo, on the same test episodes: a second table.
+    planners: list[Literal[tuple(PLANNERS)]] = []  # type: ignore[valid-type]
     output: str | None = None  # default: <run_dir>/ablations
     study_queries: int = pydantic.Field(20, ge=0)

@@ -269,14 +269,23 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
             "analyst": {"kind": "rules", "max_breaks": 10}, "manual_laws": str(tmp_path / "manual.yaml"),
             "eval": {"config": str(tmp_path / "eval.yaml")},
             "ablate": {"variants": ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws"],
-                       "k": [3, 5], "seeds": [1], "study_queries": 4}}
+                       "k": [3, 5], "seeds": [1], "study_queries": 4,
+                       "planners": ["react", "roco", "coela", "commpartnr"]}}
     (tmp_path / "pipe.yaml").write_text(yaml.safe_dump(pipe))
     cfg = load_pipeline_config(str(tmp_path / "pipe.yaml"))
     backends = {"m": ScriptedBackend(_law_following_model)}
     run(cfg, backends=backends)
     results = ablate.run(cfg, backends=backends, progress=False)
     v = results["variants"]
-    assert list(v) == ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws", "k3", "k5", "seed1"]
+    assert list(v) == ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws", "k3", "k5", "seed1",
+                       "planner_react", "planner_roco", "planner_coela", "planner_commpartnr"]
+    # The second table: each planner played the backbone's seat on the same episodes, beside LLawCo.
+    for name in ("react", "roco", "coela", "commpartnr"):
+        with open(os.path.join(v[f"planner_{name}"]["eval"], "results.json")) as f:
+            assert json.load(f)["config"]["agents"][0]["planner"] == name
+        assert v[f"planner_{name}"]["transport_rate"]["paired"] == 3
+    first, _, planners = results["table"].partition("**The planners on the same CPU backbone**")
+    assert "RoCo" not in first and "| RoCo (backbone) | 3 |" in planners and "| LLawCo (Full) | 3 |" in planners
     assert v["full"]["transport_rate"]["diff"] is None
     # Without SFT in this config, w/o SFT is Full again: the paired difference is exactly zero.
     assert v["no_sft"]["transport_rate"]["diff"] == 0.0 and v["no_sft"]["transport_rate"]["paired"] == 3
@@ -332,6 +341,8 @@ def test_ablation_config_errors(tmp_path):
         ablate_config(validate_pipeline_config({**base, "ablate": {"variants": ["manual_laws"]}}))
     with pytest.raises(ValueError, match="ablate.k.0: Input should be greater than 0"):
         validate_pipeline_config({**base, "ablate": {"variants": ["full"], "k": [0]}})
+    with pytest.raises(ValueError, match="ablate.planners.0: Input should be 'react', 'roco', 'coela' or 'commpartnr'"):
+        validate_pipeline_config({**base, "ablate": {"planners": ["llawco"]}})
     with pytest.raises(ValueError, match="ablate.kk: unknown key"):
         validate_pipeline_config({**base, "ablate": {"kk": [1]}})
     with pytest.raises(ValueError, match="sft.rnak: unknown key"):

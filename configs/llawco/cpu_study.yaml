@@ -28,4 +28,5 @@ ablate:
   variants: [population, base, no_sft, full, no_laws, no_filter, no_thought, manual_laws, mixed_laws]
   k: [1, 2, 3, 5]
   seeds: [1, 2]
+  planners: [react, roco, coela, commpartnr]  # the second table: the planners on the same backbone
   study_queries: 100
