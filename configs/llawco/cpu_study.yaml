@@ -6,7 +6,8 @@
 #   llawco ceiling --config configs/llawco/cpu_study.yaml --split train --start 100000   (tuned here)
 #   llawco ceiling --config configs/llawco/cpu_study.yaml                                (the test ceiling)
 #   llawco ablate --config configs/llawco/cpu_study.yaml
-# tau, rank and K were chosen on the ceiling of 512 train episodes from 100000 (docs/cpu_study/README.md).
+# tau, rank and K were chosen on the ceiling of 512 train episodes from 100000, the SFT recipe on 96 of
+# them (cpu_study_tune.yaml); docs/cpu_study/README.md says how.
 name: cpu_study
 run_dir: runs/llawco/cpu_study
 collect: {config: ../eval/collect_study.yaml}
@@ -21,7 +22,7 @@ answers: texts
 analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0}
 reflect_agents: [0]
 manual_laws: ../laws/manual.yaml
-sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.001, warmup_steps: 4, max_length: 768, max_steps: 40, seed: 0}
+sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0003, warmup_steps: 12, max_length: 768, max_steps: 120, seed: 0}
 eval: {config: ../eval/llawco_study.yaml}
 sft_cache: runs/llawco/cpu_study/sft-cache
 ablate:
