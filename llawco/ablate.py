@@ -266,6 +266,13 @@ def studies(cfg: dict, configs: dict[str, tuple[str, dict]], queries: int, backe
     return out
 
 
+def intervention_options(seat_options: dict) -> dict:
+    """The law seat's options that the intervention's planners keep: how answers are written and scored,
+    and the fixed messages (without them a menu's open message leaves the answer unconstrained, and the
+    sampled free text of a small model never names an option)."""
+    return {k: v for k, v in seat_options.items() if k in ("answers", "constrained", "messages")}
+
+
 def _intervention(cfg: dict, queries: int, backends=None) -> dict:
     """Replace Full's most cited law by the first manual law and count the actions chosen in the first
     state of the first test episode of Full's evaluation (its traced prompt and menu), over `queries`
@@ -284,7 +291,7 @@ def _intervention(cfg: dict, queries: int, backends=None) -> dict:
     frequency = S.law_frequency(p["sft_data"]) if os.path.exists(p["sft_data"]) else {}
     target = next((n for n in frequency if any(l.name == n for l in laws)), laws[0].name)
     replaced = S.replace_law(laws, target, load_laws(cfg["manual_laws"])[0])
-    options = {k: v for k, v in seat.get("options", {}).items() if k in ("answers", "constrained")}
+    options = intervention_options(seat.get("options", {}))
     sampling = Sampling(temperature=0.7, max_tokens=eval_cfg["sampling"].get("max_tokens", 64))
     result = {"episode_id": first.episode_id, "law": target,
               "by": replaced[[l.name for l in laws].index(target)].name}

@@ -266,3 +266,23 @@ def test_every_rules_config_builds_its_analyst():
             assert isinstance(pipeline._analyst(cfg), RulesAnalyst), path.name
             built += 1
     assert built >= 3
+
+
+def test_the_intervention_answers_are_scored_among_the_menu_and_the_messages():
+    """Regression: the intervention's planners dropped the seat's fixed messages, so a menu with an open
+    message was answered in free text, and all 100 sampled answers of the study failed to parse."""
+    from agents.llm.scripted import ScriptedBackend
+    from llawco import ablate, studies
+    from llawco.inference import LLawCoPlanner
+
+    menu = studies.options_from_lines(["A. go to <Kitchen> (1000)", "B. send a message: <your message>"])
+    seat = {"answers": "texts", "constrained": True, "messages": ["I take the kitchen."], "max_tokens": 5}
+    options = ablate.intervention_options(seat)
+    assert options == {"answers": "texts", "constrained": True, "messages": ["I take the kitchen."]}
+    laws = [Law("Divide the Rooms", "Split the rooms.")]
+    planner = LLawCoPlanner(law_set=laws, **options)
+    seen = []
+    backend = ScriptedBackend(lambda r: seen.append(r.allowed) or r.allowed[-1])  # answers among the allowed
+    result = studies.intervention(backend, laws, OBS, menu, 4, planner=planner)
+    assert seen[0] == ("go to <Kitchen> (1000)", "send a message: I take the kitchen.")
+    assert result.actions == {"send a message: <your message>": 4}
