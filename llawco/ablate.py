@@ -12,7 +12,8 @@ traces and backbone; adapters are cached by their training data, so variants who
 `planners` play the backbone before SFT with other LLM planners (ReAct is the `base` row), beside Full.
 Writes `ablations.json`, `ablations.md` (the table: Comp., Succ., Steps, Talk and Invalid with 95% CIs,
 and the paired differences to Full over the shared episodes; the planners' table; law stability
-across seeds; law frequency; the intervention study) and two plots (`ablations.png`: variants as bars; `k_sweep.png`: K as a line).
+across seeds; law frequency; the intervention study) and two plots (`ablations.png`: variants as bars;
+`k_sweep.png`: K as a line).
 """
 
 from __future__ import annotations
