@@ -117,14 +117,6 @@ def replace_law(laws: list[Law], old_name: str, new: Law) -> list[Law]:
     return [new if l.name == old_name else l for l in laws]
 
 
-if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "frequency":
-        for name, count in law_frequency(sys.argv[2]).items():
-            print(f"{count:6d}  {name}")
-    else:
-        print(__doc__)
-
-
 def thought_counts(eval_dir: str, laws: list[Law] | None = None) -> dict[str, int]:
     """How the LLM seats' answers in an evaluation's traces were formed: `answers` (decisions with a model
     answer); for a row that thinks (`laws` given), `truncated` (no `Action:`: the thought ran out of
@@ -139,3 +131,12 @@ def thought_counts(eval_dir: str, laws: list[Law] | None = None) -> dict[str, in
                 truncated += "Action:" not in d.raw
                 citing += cited_law(split_thought(d.raw)[0], laws) is not None
     return {"answers": answers, **({"truncated": truncated, "citing": citing} if laws else {})}
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "frequency":
+        for name, count in law_frequency(sys.argv[2]).items():
+            print(f"{count:6d}  {name}")
+    else:
+        print(__doc__)
+
