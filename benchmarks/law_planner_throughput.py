@@ -4,9 +4,10 @@
     python benchmarks/law_planner_throughput.py --model runs/llawco/cpu_study/backbone/model --batches 16,32,64
 
 A decision is one request as the study's evaluation sends it: the `compact` observation of a real test
-state (JAX rollout), the law prompt with five of the rules analyst's laws, a thought of at most
-`--max-tokens` tokens and the action decoded through the prefix tree of the menu's options (`constrained`,
-`allowed_decoding: greedy`). Random weights seldom end the thought early, so their rate is a lower bound
+state (JAX rollout), the law prompt with five of the rules analyst's laws, the planner options of
+`configs/eval/llawco_study.yaml` (its fixed messages among the answers), a thought of at most
+`--max-tokens` tokens and the action decoded through the prefix tree of the menu's options
+(`allowed_decoding: greedy`). Random weights seldom end the thought early, so their rate is a lower bound
 for a trained backbone. Goal (the law-study issue): >= 50 decisions/s at batch 64. Prints a table and
 writes JSON under benchmarks/results/.
 """
@@ -23,6 +24,17 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from llm_throughput import measure  # noqa: E402  (the same timing: best of repeats after a warm-up call)
+
+
+STUDY_EVAL = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs", "eval", "llawco_study.yaml")
+
+
+def study_planner_options() -> dict:
+    """The law planner's options in the law study's evaluation config."""
+    from agents.config import load_config
+
+    seat = load_config(STUDY_EVAL)["agents"][0]
+    return dict(seat.get("options", {}))
 
 
 def law_requests(n: int, max_tokens: int, laws: int = 5):
@@ -46,7 +58,9 @@ def law_requests(n: int, max_tokens: int, laws: int = 5):
     policy = get_policy("heuristic")
     step = jax.jit(jax.vmap(lambda s: dynamics.step_until_decision(s, policy(None, s, params), params)))
     law_set = [Law(name, text) for name, text in list(RULE_LAWS.values())[:laws]]
-    planner = LLawCoPlanner(law_set=law_set, constrained=True, answers="texts",
+    # The study's planner options (its fixed messages among them): without them a menu's open message
+    # would make the request free text, and no action would be decoded on the menu.
+    planner = LLawCoPlanner(law_set=law_set, **study_planner_options(),
                             sampling=Sampling(temperature=0.0, max_tokens=max_tokens))
     out = []
     while len(out) < n:
@@ -87,7 +101,7 @@ def run(args) -> dict:
 
 def table(result: dict) -> str:
     lines = [f"Law planner on {result['model']}, {result['device']} ({result['cpus']} cores); thought of at most "
-             f"{result['max_tokens']} tokens, action scored on the menu", "",
+             f"{result['max_tokens']} tokens, action decoded on the menu", "",
              "| batch | prompt tokens | shared prefix tokens | new tokens | decisions/s | without sharing | ratio |",
              "|---|---|---|---|---|---|---|"]
     for r in result["rows"]:

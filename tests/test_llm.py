@@ -151,10 +151,8 @@ def test_shared_prefix_runs_once_and_changes_no_answer(tiny_model):
     # The next-token logits after the prefix's repeated cache equal those of each whole prompt.
     import torch
 
-    past, ids, mask, position = greedy._start(prompts)
     with torch.no_grad():
-        logits = greedy.model(input_ids=ids, attention_mask=mask, position_ids=position, cache=past,
-                              use_cache=True, logits_to_keep=1).logits[:, -1]
+        logits = greedy._start(prompts, room=4).logits()
         for row, p in enumerate(prompts):
             alone = greedy.model(input_ids=torch.tensor([p])).logits[0, -1]
             torch.testing.assert_close(logits[row], alone, atol=1e-4, rtol=1e-4)
@@ -162,6 +160,59 @@ def test_shared_prefix_runs_once_and_changes_no_answer(tiny_model):
     whole = HFBackend(tiny_model, batch_size=4, allowed_decoding="greedy", share_prefix=False)
     assert shared == [(r.text, r.completion_tokens) for r in whole.generate(reqs)]
     assert shared == [(greedy.generate([r])[0].text, greedy.generate([r])[0].completion_tokens) for r in reqs]
+
+
+@pytest.mark.parametrize("static", [True, False])
+@pytest.mark.parametrize("share", [True, False])
+def test_decoding_state_gives_the_logits_of_the_whole_sequence(tiny_model, monkeypatch, static, share):
+    """Every step of a decoding loop (static or dynamic cache, prefix shared or not) gives each row the
+    logits its prompt and fed tokens give when run alone: slots, mask columns and positions line up."""
+    import torch
+    from agents.llm import hf as hf_module
+
+    if not static:
+        monkeypatch.setattr(hf_module, "_static_cache_class", lambda: None)
+    backend = HFBackend(tiny_model, batch_size=4, share_prefix=share)
+    head = backend._encode("<|im_start|>system\nYou control one of two household robots working as a team.")
+    prompts = [head + backend._encode(f"frame {i * 40}/3000 room" + " <Kitchen>" * i) for i in range(4)]
+    assert hf_module._shared_prefix(prompts) >= hf_module.MIN_SHARED_PREFIX
+    decoding = backend._start(prompts, room=3)
+    assert (decoding.filled is not None) == static
+    fed = [[] for _ in prompts]
+    with torch.no_grad():
+        for step in range(4):
+            logits = decoding.logits()
+            for row, p in enumerate(prompts):
+                alone = backend.model(input_ids=torch.tensor([p + fed[row]])).logits[0, -1]
+                torch.testing.assert_close(logits[row], alone, atol=1e-4, rtol=1e-4)
+            if step < 3:
+                tokens = [int(t) + row for row, t in enumerate(torch.argmax(logits, -1))]
+                tokens = [t % backend.model.config.vocab_size for t in tokens]
+                for row, t in enumerate(tokens):
+                    fed[row].append(t)
+                decoding.feed(tokens)
+    if static:  # the room it was given is used up: one more token is refused, not written out of bounds
+        with pytest.raises(BackendError, match="static cache"):
+            decoding.feed([0] * len(prompts))
+
+
+def test_static_and_dynamic_caches_give_the_same_answers(tiny_model, monkeypatch):
+    from agents.llm import hf as hf_module
+
+    options = ("go to <Kitchen> (2000)", "go to <Office> (1000)", "explore current room <Bedroom> (3000)")
+    reqs = [Request.chat([{"role": "system", "content": "You control a household robot. " * 4},
+                          {"role": "user", "content": f"state {i}: think, then act"}],
+                         Sampling(temperature=0.0 if i % 2 else 0.9, max_tokens=2 + i), i, options, "Action:")
+            for i in range(5)]
+    free = [Request.chat([{"role": "user", "content": f"say {i}"}], Sampling(temperature=0.8, max_tokens=6), i)
+            for i in range(3)]
+    def answers():
+        greedy = HFBackend(tiny_model, batch_size=8, allowed_decoding="greedy")
+        return [(r.text, r.completion_tokens) for r in greedy.generate(reqs + free)]
+
+    static = answers()
+    monkeypatch.setattr(hf_module, "_static_cache_class", lambda: None)
+    assert answers() == static
 
 
 def test_shared_prefix_leaves_every_prompt_a_token_of_its_own():

@@ -38,3 +38,19 @@ def test_law_planner_throughput_writes_its_table_and_json(tmp_path, capsys):
     assert all(r["shared_tokens"] > 100 and r["whole_decisions_per_s"] > 0 for r in saved["rows"])
     assert saved["goal"] == {"batch": 64, "decisions_per_s": 50}
     assert "| 4 |" in capsys.readouterr().out
+
+
+def test_law_planner_benchmark_sends_the_study_requests():
+    """Each request is the study's: a thought, then the action decoded among the menu's options and the
+    planner's fixed messages (without them an open message made every request free text, and the
+    benchmark timed another decoding path than the study's)."""
+    script = SCRIPT.parent / "law_planner_throughput.py"
+    spec = importlib.util.spec_from_file_location("law_planner_throughput", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    requests = bench.law_requests(6, max_tokens=24)
+    messages = bench.study_planner_options()["messages"]
+    assert messages
+    for r in requests:
+        assert r.answer_after == "Action:" and r.allowed and r.sampling.max_tokens == 24
+        assert all(any(a.endswith(m) for a in r.allowed) for m in messages)

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -29,6 +30,8 @@ from agents.llm.base import BackendError, Request, Response
 
 # Below this many shared tokens a batch is run whole: the extra pass over the prefix saves too little.
 MIN_SHARED_PREFIX = 16
+# Answers whose tokens are kept (a menu's options and fixed messages); the memo is emptied when full.
+ANSWER_MEMO = 4096
 
 
 def _shared_prefix(prompts: list[list[int]]) -> int:
@@ -53,6 +56,48 @@ def _generator(seed: int | None) -> torch.Generator:
     else:
         gen.manual_seed(int(seed))
     return gen
+
+
+@functools.lru_cache(maxsize=1)
+def _static_cache_class():
+    """transformers' StaticCache when its layers fill themselves in order (`cumulative_length`, as in
+    transformers 5.2x), which a shared prefix's cache is copied into; None otherwise (a dynamic cache)."""
+    try:
+        from transformers.cache_utils import StaticCache, StaticLayer
+    except ImportError:
+        return None
+    return StaticCache if hasattr(StaticLayer(max_cache_len=1), "cumulative_length") else None
+
+
+class _Decoding:
+    """One batch's decoding loop: the KV cache, the tokens of the next forward, the attention mask and the
+    positions. A static cache is allocated once with room for the prompts and `room` new tokens, and the
+    mask covers all of it (unfilled slots masked out): a dynamic cache is copied whole at every token, and at
+    a law planner's batch size that copy outweighed the step's arithmetic (BENCHMARKS.md)."""
+
+    def __init__(self, model, cache, ids: torch.Tensor, mask: torch.Tensor, position: torch.Tensor, filled: int | None):
+        self.model, self.cache, self.ids, self.mask, self.position = model, cache, ids, mask, position
+        self.filled = filled  # slots in use, the pending tokens' included (static cache); None: a growing mask
+
+    def logits(self) -> torch.Tensor:
+        """The next-token logits of every row (float32, on the CPU) after the pending tokens."""
+        out = self.model(input_ids=self.ids, attention_mask=self.mask, position_ids=self.position, cache=self.cache,
+                         use_cache=True, logits_to_keep=1)
+        self.cache = out.cache
+        return out.logits[:, -1, :].float().cpu()
+
+    def feed(self, tokens: list[int]) -> None:
+        """One new token per row, for the next forward."""
+        n = len(tokens)
+        self.ids = torch.tensor(tokens, dtype=torch.long, device=self.mask.device)[:, None]
+        self.position = self.position[:, -1:] + 1
+        if self.filled is None:
+            self.mask = torch.cat([self.mask, torch.ones((n, 1), dtype=torch.long, device=self.mask.device)], 1)
+            return
+        if self.filled >= self.mask.shape[1]:
+            raise BackendError(f"decoding ran past the {self.mask.shape[1]} slots its static cache was given")
+        self.mask[:, self.filled] = 1
+        self.filled += 1
 
 
 _HUB_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
@@ -150,6 +195,7 @@ class HFBackend:
         eos = self.model.generation_config.eos_token_id
         eos = eos if isinstance(eos, list) else [eos]
         self.stop_ids = {i for i in eos + [self.tokenizer.eos_token_id] if i is not None}
+        self._answer_memo: dict[tuple[str, str], list[int]] = {}
 
     # -- prompts
     def prompt_text(self, r: Request) -> str:
@@ -214,7 +260,11 @@ class HFBackend:
         then the marker is fed if it was not written; then the answer is decoded greedily through the
         prefix tree of the row's allowed answers. No second pass over the prompt."""
         n, pad = len(prompts), self.tokenizer.pad_token_id
-        past, step_ids, mask, position = self._start(prompts)
+        # Tokens a row may feed: its thought, the marker (forced after a thought cut short), the answer.
+        room = max(r.sampling.max_tokens + len(self._encode("\n" + r.answer_after)) + 1
+                   + max(len(t) for t in self._answer_tokens(r.allowed, " ") + self._answer_tokens(r.allowed, "")) + 1
+                   for r in requests)
+        decoding = self._start(prompts, room)
         gens = [_generator(r.seed) for r in requests]
         phase = ["think"] * n  # think -> force (feed the marker) -> choose -> done
         thought: list[list[int]] = [[] for _ in range(n)]
@@ -233,10 +283,7 @@ class HFBackend:
                     phase[row] = "done"
             if all(p == "done" for p in phase):
                 break
-            outputs = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position, cache=past,
-                                 use_cache=True, logits_to_keep=1)
-            past = outputs.cache
-            logits = outputs.logits[:, -1, :].float().cpu()
+            logits = decoding.logits()
             greedy = torch.argmax(logits, -1).tolist()
             feed = []
             for row, r in enumerate(requests):
@@ -265,9 +312,7 @@ class HFBackend:
                     feed.append(best)
                     continue
                 feed.append(pad)
-            step_ids = torch.tensor(feed, dtype=torch.long, device=self.device)[:, None]
-            mask = torch.cat([mask, torch.ones((n, 1), dtype=torch.long, device=self.device)], 1)
-            position = position[:, -1:] + 1
+            decoding.feed(feed)
         out = []
         for row, r in enumerate(requests):
             text = self.tokenizer.decode(thought[row], skip_special_tokens=True)
@@ -293,22 +338,40 @@ class HFBackend:
         return ids.to(self.device), mask.to(self.device)
 
     @torch.no_grad()
-    def _start(self, prompts: list[list[int]]):
-        """(cache, input ids, attention mask, positions) to start a decoding loop on a batch. When the rows
-        share a long prefix (the system prompt and the laws of a law planner's batch), it is run once and
-        its cache repeated for every row; each row's rest follows it, left padded, so the pads sit between
-        the prefix and the rest, masked out, and positions continue the prefix. Without a shared prefix:
-        no cache, the whole prompts left padded."""
-        shared = _shared_prefix(prompts) if self.share_prefix and len(prompts) > 1 else 0
+    def _start(self, prompts: list[list[int]], room: int) -> _Decoding:
+        """The decoding state to start a loop on a batch that will feed at most `room` tokens per row.
+        When the rows share a long prefix (the system prompt and the laws of a law planner's batch), it is
+        run once and its cache repeated for every row; each row's rest follows it, left padded, so the pads
+        sit between the prefix and the rest, masked out, and positions continue the prefix. Without a
+        shared prefix: the whole prompts left padded. On the CPU the cache is static (see `_Decoding`)."""
+        n = len(prompts)
+        shared = _shared_prefix(prompts) if self.share_prefix and n > 1 else 0
         if shared < MIN_SHARED_PREFIX:
-            ids, mask = self._padded(prompts)
-            return None, ids, mask, (mask.cumsum(-1) - 1).clamp(min=0)
-        head = torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device)
-        past = self.model(input_ids=head, use_cache=True, logits_to_keep=1).cache
-        past.batch_repeat_interleave(len(prompts))
+            shared = 0
         ids, rest = self._padded([p[shared:] for p in prompts])
-        mask = torch.cat([torch.ones((len(prompts), shared), dtype=torch.long, device=self.device), rest], 1)
-        return past, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0)
+        width = shared + ids.shape[1]
+        static = _static_cache_class() if str(self.device).startswith("cpu") else None
+        head = None
+        if shared:
+            head = self.model(input_ids=torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device),
+                              use_cache=True, logits_to_keep=1).cache
+        if static is None:
+            mask = torch.cat([torch.ones((n, shared), dtype=torch.long, device=self.device), rest], 1)
+            if head is not None:
+                head.batch_repeat_interleave(n)
+            return _Decoding(self.model, head, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0), None)
+        cache = static(config=self.model.config, max_cache_len=width + room)
+        mask = torch.zeros((n, width + room), dtype=torch.long, device=self.device)
+        mask[:, :shared] = 1
+        mask[:, shared:width] = rest
+        if head is not None:
+            for layer, part in zip(cache.layers, head.layers):
+                keys, values = part.keys.expand(n, -1, -1, -1), part.values.expand(n, -1, -1, -1)
+                layer.lazy_initialization(keys, values)
+                layer.keys[:, :, :shared] = keys
+                layer.values[:, :, :shared] = values
+                layer.cumulative_length.fill_(shared)
+        return _Decoding(self.model, cache, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0), width)
 
     def _finish(self, tokens: list[int], request: Request, prompt_len: int) -> Response:
         """Cut at the first stop token and stop string."""
@@ -345,15 +408,13 @@ class HFBackend:
     def _generate_sampled(self, prompts: list[list[int]], requests: list[Request]) -> list[Response]:
         """Our own decoding loop: each row samples from its own generator, seeded by its request."""
         n, pad = len(prompts), self.tokenizer.pad_token_id
-        past, step_ids, mask, position = self._start(prompts)
+        steps = max(r.sampling.max_tokens for r in requests)
+        decoding = self._start(prompts, steps)
         gens = [_generator(r.seed) for r in requests]
         produced: list[list[int]] = [[] for _ in range(n)]
         finished = [False] * n
-        for _ in range(max(r.sampling.max_tokens for r in requests)):
-            outputs = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position,
-                                 cache=past, use_cache=True, logits_to_keep=1)
-            past = outputs.cache
-            logits = outputs.logits[:, -1, :].float().cpu()
+        for _ in range(steps):
+            logits = decoding.logits()
             greedy = torch.argmax(logits, -1).tolist()  # one call for all greedy rows
             next_tokens = []
             for row, r in enumerate(requests):
@@ -367,9 +428,7 @@ class HFBackend:
                 next_tokens.append(tok)
             if all(finished):
                 break
-            step_ids = torch.tensor(next_tokens, dtype=torch.long, device=self.device)[:, None]
-            mask = torch.cat([mask, torch.ones((n, 1), dtype=torch.long, device=self.device)], 1)
-            position = position[:, -1:] + 1
+            decoding.feed(next_tokens)
         return [self._finish(toks, r, len(p)) for toks, r, p in zip(produced, requests, prompts)]
 
     @staticmethod
@@ -385,10 +444,19 @@ class HFBackend:
         return int(torch.multinomial(probs, 1, generator=gen))
 
     def _answer_tokens(self, answers: Sequence[str], space: str) -> list[list[int]]:
+        """Each answer's tokens after `space`, memoised: a batch's menus repeat the same few answers."""
         if not answers:
             raise BackendError("a request with allowed answers needs at least one")
-        return [self.tokenizer(space + a, add_special_tokens=False)["input_ids"] or [self.tokenizer.eos_token_id]
-                for a in answers]
+        if len(self._answer_memo) > ANSWER_MEMO:
+            self._answer_memo.clear()
+        out = []
+        for a in answers:
+            ids = self._answer_memo.get((space, a))
+            if ids is None:
+                ids = self._answer_memo[(space, a)] = (self.tokenizer(space + a, add_special_tokens=False)["input_ids"]
+                                                       or [self.tokenizer.eos_token_id])
+            out.append(list(ids))
+        return out
 
     def _tree_step(self, options: list[list[int]], alive: list[int], depth: int, logits) -> tuple[int, list[int]]:
         """One greedy step through the prefix tree of the answers still `alive`: the best next token among
@@ -412,15 +480,12 @@ class HFBackend:
             options = [self._answer_tokens(allowed[q], spaces[q]) for q in chunk]
             alive = [list(range(len(o))) for o in options]  # answers still consistent with what was decoded
             depth = 0
-            past, step_ids, mask, position = self._start([prompts[q] for q in chunk])
+            decoding = self._start([prompts[q] for q in chunk], max(len(t) for o in options for t in o) + 1)
             while True:
                 pending = [r for r in range(len(chunk)) if len(alive[r]) > 1]
                 if not pending:
                     break
-                out = self.model(input_ids=step_ids, attention_mask=mask, position_ids=position, cache=past,
-                                 use_cache=True, logits_to_keep=1)
-                past = out.cache
-                logits = out.logits[:, -1, :].float()
+                logits = decoding.logits()
                 next_tokens = []
                 for r in range(len(chunk)):
                     if len(alive[r]) > 1:
@@ -429,9 +494,7 @@ class HFBackend:
                     else:
                         next_tokens.append(self.tokenizer.pad_token_id)
                 depth += 1
-                step_ids = torch.tensor(next_tokens, dtype=torch.long, device=self.device)[:, None]
-                mask = torch.cat([mask, torch.ones((len(chunk), 1), dtype=torch.long, device=self.device)], 1)
-                position = position[:, -1:] + 1
+                decoding.feed(next_tokens)
             for r, q in enumerate(chunk):
                 j = min(alive[r])
                 results[q] = (allowed[q][j], len(options[r][j]))
