@@ -8,8 +8,10 @@ state (JAX rollout), the law prompt with five of the rules analyst's laws, the p
 `configs/eval/llawco_study.yaml` (its fixed messages among the answers), a thought of at most
 `--max-tokens` tokens and the action decoded through the prefix tree of the menu's options
 (`allowed_decoding: greedy`). Random weights seldom end the thought early, so their rate is a lower bound
-for a trained backbone. Goal (the law-study issue): >= 50 decisions/s at batch 64. Prints a table and
-writes JSON under benchmarks/results/.
+for a trained backbone. Each batch runs three backends side by side in one process: the default (the
+shared prompt prefix run once, a static KV cache), whole prompts, and a dynamic KV cache.
+Goal (the law-study issue): >= 50 decisions/s at batch 64. Prints a table and writes JSON under
+benchmarks/results/.
 """
 
 from __future__ import annotations
@@ -80,20 +82,23 @@ def run(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         model = args.model or make_tiny_model(os.path.join(tmp, "model"), episodes=8, rounds=8)
         spec = {"type": "hf", "model": model, "batch_size": max(batches), "allowed_decoding": "greedy"}
-        backends = build_backends({"shared": spec, "whole": {**spec, "share_prefix": False}})
+        # The default (prefix shared, static cache) beside whole prompts and beside a dynamic cache.
+        backends = build_backends({"shared": spec, "whole": {**spec, "share_prefix": False},
+                                   "dynamic": {**spec, "kv_cache": "dynamic"}})
         prompts = [backends["shared"].tokenizer(backends["shared"].prompt_text(r), add_special_tokens=False)["input_ids"]
                    for r in requests]
         rows = []
         for b in batches:
-            # Side by side, the order alternating by batch: the prefix run once and shared, and whole prompts.
-            modes = ("shared", "whole") if len(rows) % 2 == 0 else ("whole", "shared")
+            # Side by side in one process, the order rotating by batch.
+            modes = ("shared", "whole", "dynamic")[len(rows) % 3:] + ("shared", "whole", "dynamic")[:len(rows) % 3]
             got = {m: measure(backends[m], requests, b, args.repeats) for m in modes}
             head = len(os.path.commonprefix([tuple(p) for p in prompts[:b]]))
+            rate = {m: got[m]["decisions_per_s"] for m in modes}
             rows.append({**got["shared"], "shared_tokens": head,
-                         "whole_decisions_per_s": got["whole"]["decisions_per_s"],
-                         "ratio": got["shared"]["decisions_per_s"] / got["whole"]["decisions_per_s"]})
-            print(f"batch {b}: {rows[-1]['decisions_per_s']:.1f} decisions/s with the shared prefix, "
-                  f"{rows[-1]['whole_decisions_per_s']:.1f} without", file=sys.stderr)
+                         "whole_decisions_per_s": rate["whole"], "ratio": rate["shared"] / rate["whole"],
+                         "dynamic_decisions_per_s": rate["dynamic"], "static_ratio": rate["shared"] / rate["dynamic"]})
+            print(f"batch {b}: {rate['shared']:.1f} decisions/s; whole prompts {rate['whole']:.1f}, "
+                  f"dynamic cache {rate['dynamic']:.1f}", file=sys.stderr)
     return {"date": time.strftime("%Y-%m-%d"), "device": f"{platform.processor() or platform.machine()} CPU",
             "cpus": os.cpu_count(), "model": args.model or "random weights, backbone shape (128 x 4)",
             "max_tokens": args.max_tokens, "rows": rows, "goal": {"batch": 64, "decisions_per_s": 50}}
@@ -102,11 +107,13 @@ def run(args) -> dict:
 def table(result: dict) -> str:
     lines = [f"Law planner on {result['model']}, {result['device']} ({result['cpus']} cores); thought of at most "
              f"{result['max_tokens']} tokens, action decoded on the menu", "",
-             "| batch | prompt tokens | shared prefix tokens | new tokens | decisions/s | without sharing | ratio |",
-             "|---|---|---|---|---|---|---|"]
+             "| batch | prompt tokens | shared prefix tokens | new tokens | decisions/s | whole prompts | ratio "
+             "| dynamic cache | ratio |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         lines.append(f"| {r['batch']} | {r['prompt_tokens']:.0f} | {r['shared_tokens']} | {r['new_tokens']:.1f} | "
-                     f"{r['decisions_per_s']:.1f} | {r['whole_decisions_per_s']:.1f} | {r['ratio']:.2f}x |")
+                     f"{r['decisions_per_s']:.1f} | {r['whole_decisions_per_s']:.1f} | {r['ratio']:.2f}x | "
+                     f"{r['dynamic_decisions_per_s']:.1f} | {r['static_ratio']:.2f}x |")
     return "\n".join(lines)
 
 

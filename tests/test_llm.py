@@ -164,15 +164,13 @@ def test_shared_prefix_runs_once_and_changes_no_answer(tiny_model):
 
 @pytest.mark.parametrize("static", [True, False])
 @pytest.mark.parametrize("share", [True, False])
-def test_decoding_state_gives_the_logits_of_the_whole_sequence(tiny_model, monkeypatch, static, share):
+def test_decoding_state_gives_the_logits_of_the_whole_sequence(tiny_model, static, share):
     """Every step of a decoding loop (static or dynamic cache, prefix shared or not) gives each row the
     logits its prompt and fed tokens give when run alone: slots, mask columns and positions line up."""
     import torch
     from agents.llm import hf as hf_module
 
-    if not static:
-        monkeypatch.setattr(hf_module, "_static_cache_class", lambda: None)
-    backend = HFBackend(tiny_model, batch_size=4, share_prefix=share)
+    backend = HFBackend(tiny_model, batch_size=4, share_prefix=share, kv_cache="static" if static else "dynamic")
     head = backend._encode("<|im_start|>system\nYou control one of two household robots working as a team.")
     prompts = [head + backend._encode(f"frame {i * 40}/3000 room" + " <Kitchen>" * i) for i in range(4)]
     assert hf_module._shared_prefix(prompts) >= hf_module.MIN_SHARED_PREFIX
@@ -206,13 +204,17 @@ def test_static_and_dynamic_caches_give_the_same_answers(tiny_model, monkeypatch
             for i in range(5)]
     free = [Request.chat([{"role": "user", "content": f"say {i}"}], Sampling(temperature=0.8, max_tokens=6), i)
             for i in range(3)]
-    def answers():
-        greedy = HFBackend(tiny_model, batch_size=8, allowed_decoding="greedy")
+    def answers(**options):
+        greedy = HFBackend(tiny_model, batch_size=8, allowed_decoding="greedy", **options)
         return [(r.text, r.completion_tokens) for r in greedy.generate(reqs + free)]
 
     static = answers()
+    assert answers(kv_cache="dynamic") == static
+    # A transformers whose StaticCache does not fill in order gets the dynamic cache, and the same answers.
     monkeypatch.setattr(hf_module, "_static_cache_class", lambda: None)
     assert answers() == static
+    with pytest.raises(ValueError, match="kv_cache must be static or dynamic, got 'paged'"):
+        HFBackend(tiny_model, kv_cache="paged")
 
 
 def test_shared_prefix_leaves_every_prompt_a_token_of_its_own():

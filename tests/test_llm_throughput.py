@@ -36,6 +36,7 @@ def test_law_planner_throughput_writes_its_table_and_json(tmp_path, capsys):
     assert all(r["decisions_per_s"] > 0 and r["prompt_tokens"] > 200 for r in saved["rows"])
     # Side by side: the system prompt and laws run once and shared, and the whole prompts.
     assert all(r["shared_tokens"] > 100 and r["whole_decisions_per_s"] > 0 for r in saved["rows"])
+    assert all(r["dynamic_decisions_per_s"] > 0 and r["static_ratio"] > 0 for r in saved["rows"])  # and a dynamic cache
     assert saved["goal"] == {"batch": 64, "decisions_per_s": 50}
     assert "| 4 |" in capsys.readouterr().out
 

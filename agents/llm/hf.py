@@ -10,6 +10,8 @@
   answer is left, and no bias towards short answers from an uncertain model.
 - Rows of a batch that share a long prompt prefix (a law planner's system prompt and laws) run it once
   and share its KV cache (`share_prefix`, on by default); the answers are those of the whole prompts.
+- Our decoding loops keep a static KV cache sized for the batch (`kv_cache: static`, the default): a
+  dynamic one (`kv_cache: dynamic`) is copied whole at every token.
 - An optional peft LoRA adapter is loaded on top of the base model.
 """
 
@@ -162,9 +164,12 @@ def check_adapter_base(adapter: str, model: str) -> None:
 class HFBackend:
     def __init__(self, model: str, adapter: str | None = None, batch_size: int = 32, device: str = "cpu",
                  dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score",
-                 share_prefix: bool = True):
+                 share_prefix: bool = True, kv_cache: str = "static"):
         if allowed_decoding not in ("score", "greedy"):
             raise ValueError(f"hf allowed_decoding must be score or greedy, got {allowed_decoding!r}")
+        if kv_cache not in ("static", "dynamic"):
+            raise ValueError(f"hf kv_cache must be static or dynamic, got {kv_cache!r}")
+        self.kv_cache = kv_cache  # the cache of our own decoding loops (see _Decoding)
         self.allowed_decoding = allowed_decoding
         self.share_prefix = bool(share_prefix)  # run a batch's shared prompt prefix once (see _start)
         from transformers import AutoModelForCausalLM, AutoTokenizer
@@ -343,14 +348,15 @@ class HFBackend:
         When the rows share a long prefix (the system prompt and the laws of a law planner's batch), it is
         run once and its cache repeated for every row; each row's rest follows it, left padded, so the pads
         sit between the prefix and the rest, masked out, and positions continue the prefix. Without a
-        shared prefix: the whole prompts left padded. On the CPU the cache is static (see `_Decoding`)."""
+        shared prefix: the whole prompts left padded. The cache is static unless `kv_cache: dynamic`, or
+        this transformers has no StaticCache that fills in order (see `_Decoding`)."""
         n = len(prompts)
         shared = _shared_prefix(prompts) if self.share_prefix and n > 1 else 0
         if shared < MIN_SHARED_PREFIX:
             shared = 0
         ids, rest = self._padded([p[shared:] for p in prompts])
         width = shared + ids.shape[1]
-        static = _static_cache_class() if str(self.device).startswith("cpu") else None
+        static = _static_cache_class() if self.kv_cache == "static" else None
         head = None
         if shared:
             head = self.model(input_ids=torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device),
