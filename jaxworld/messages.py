@@ -42,25 +42,27 @@ def decode(data, length) -> str:
     return raw.decode("utf-8", errors="replace")
 
 
-def push(state: T.State, sender: jax.Array, params: T.Params) -> T.State:
-    """Append the sender's pending message to the episode's ring buffer and deliver it.
+def push(state: T.State, sender: jax.Array, params: T.Params, when: jax.Array | bool = True) -> T.State:
+    """Append the sender's pending message to the episode's ring buffer and deliver it, if `when`.
 
     Every agent but the speaker receives it; with `params.message_range > 0` only those within that
-    Chebyshev distance (in any room) do.
+    Chebyshev distance (in any room) do. When `when` is false nothing changes: the writes go to an
+    out-of-range slot, which the scatters drop, so that under `vmap` the buffer is not selected whole.
     """
-    slot = state.msg_count % params.message_capacity
+    when = jnp.asarray(when, bool)
+    slot = jnp.where(when, state.msg_count % params.message_capacity, params.message_capacity)
     others = jnp.arange(params.num_agents) != sender
     if params.message_range > 0:
         gap = jnp.abs(state.agent_pos - state.agent_pos[sender]).max(-1)
         others = others & (gap <= params.message_range)
     return state._replace(
-        msg_bytes=state.msg_bytes.at[slot].set(state.pending_msg[sender]),
-        msg_len=state.msg_len.at[slot].set(state.pending_len[sender]),
-        msg_sender=state.msg_sender.at[slot].set(sender),
-        msg_frame=state.msg_frame.at[slot].set(state.frame),
-        msg_count=state.msg_count + 1,
-        msg_received=state.msg_received.at[:, slot].set(others),
-        messages_sent=state.messages_sent.at[sender].add(1),
+        msg_bytes=state.msg_bytes.at[slot].set(state.pending_msg[sender], mode="drop"),
+        msg_len=state.msg_len.at[slot].set(state.pending_len[sender], mode="drop"),
+        msg_sender=state.msg_sender.at[slot].set(sender, mode="drop"),
+        msg_frame=state.msg_frame.at[slot].set(state.frame, mode="drop"),
+        msg_count=state.msg_count + when.astype(state.msg_count.dtype),
+        msg_received=state.msg_received.at[:, slot].set(others, mode="drop"),
+        messages_sent=state.messages_sent.at[sender].add(when.astype(state.messages_sent.dtype)),
     )
 
 

@@ -57,8 +57,10 @@ def _pick(pred, on_true: Effect, on_false: Effect) -> Effect:
     return jax.tree.map(lambda x, y: jnp.where(pred, x, y), on_true, on_false)
 
 
-def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array) -> T.State:
-    """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it."""
+def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array,
+          waiting: jax.Array | bool = False) -> T.State:
+    """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it.
+    `waiting`: the agent only waits out its primitive (`busy` counts down; the effect must be idle)."""
     e = effect
     agents = jnp.arange(params.num_agents) == a
     objects = jnp.arange(T.NUM_OBJECTS)
@@ -67,6 +69,7 @@ def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Arra
     invalid = ends & first & jnp.isin(e.outcome, jnp.asarray([int(o) for o in T.INVALID_OUTCOMES]))
     slot = (state.hist_count[a] - 1) % T.HISTORY_LEN
     busy = jnp.where(ends, jnp.maximum(e.cost, 1) - 1, jnp.where(e.move, params.move_frames - 1, state.busy[a]))
+    busy = jnp.where(waiting, state.busy[a] - 1, busy)
     taken = objects == e.grasp
     put = objects == e.put
     carried = e.drop & (carrier == a)
@@ -92,8 +95,7 @@ def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Arra
         obj_pos=jnp.where(carried[:, None], state.bed_pos, state.obj_pos),
         obj_room=jnp.where(carried, state.bed_room, state.obj_room),
     )
-    sent = messages.push(state, a, params)
-    return jax.tree.map(lambda x, y: jnp.where(e.send, x, y), sent, state)
+    return messages.push(state, a, params, when=e.send)
 
 
 def _toward(pos: jax.Array, goal: jax.Array) -> jax.Array:
@@ -165,7 +167,7 @@ def _skill_explore(ctx, a, params):
     return _end(T.Outcome.SUCCESS, params.explore_frames)
 
 
-def _grasp(ctx, a, params, want_container: bool):
+def _grasp(ctx, a, params, want_container):
     state = ctx.state
     o = state.skill_arg[a, 0]
     out_of_range = (o < 0) | (o >= T.NUM_OBJECTS)
@@ -263,16 +265,18 @@ _BRANCHES = {
     T.Skill.WAIT: _skill_wait,
 }
 assert list(_BRANCHES) == list(T.Skill)
+# The distinct branches (the invalid skill's last), and each skill code's branch among them.
+_DISTINCT = list(dict.fromkeys(list(_BRANCHES.values()) + [_skill_invalid]))
+_BRANCH_OF = jnp.asarray([_DISTINCT.index(b) for b in list(_BRANCHES.values()) + [_skill_invalid]], jnp.int32)
 
 
 def run_skill(state: T.State, a, params: T.Params) -> T.State:
     """One frame of agent a: wait out the current primitive, or execute the next one."""
-    branches = [lambda c, b=b: b(c, a, params) for b in _BRANCHES.values()] + [
-        lambda c: _skill_invalid(c, a, params)
-    ]
+    branches = [lambda c, b=b: b(c, a, params) for b in _DISTINCT]
     ctx = _Context(state, *object_locations(state))
     busy = state.busy[a] > 0
-    effect = jax.lax.switch(jnp.clip(state.skill[a], 0, INVALID_SKILL), branches, ctx)
-    acted = apply(state, a, effect, params, ctx.carrier)
-    waited = state._replace(busy=state.busy.at[a].add(-1))
-    return jax.tree.map(lambda x, y: jnp.where(busy, x, y), waited, acted)
+    effect = jax.lax.switch(_BRANCH_OF[jnp.clip(state.skill[a], 0, INVALID_SKILL)], branches, ctx)
+    # A busy agent's effect is the idle one, which writes nothing: under vmap this selects a dozen
+    # scalars, not the whole state.
+    effect = _pick(busy, _effect(), effect)
+    return apply(state, a, effect, params, ctx.carrier, waiting=busy)

@@ -133,6 +133,23 @@ def test_messages_reach_everyone_but_the_speaker(world, start, params):
     assert int(out.busy[0]) == params.message_frames + n // params.message_bytes_per_frame - 1
 
 
+@pytest.mark.parametrize("count", [0, 5, 16, 37])  # the ring buffer empty, part full, full, wrapped
+def test_a_push_that_is_not_sent_changes_nothing(start, params, count):
+    """`push(..., when=False)` leaves every bit of the state as it was (its writes are dropped), and
+    `when=True` is the plain push, under jit and vmap alike."""
+    s = start._replace(msg_count=jnp.int32(count),
+                       pending_msg=start.pending_msg.at[1].set(jnp.arange(params.message_len, dtype=jnp.uint8)),
+                       pending_len=start.pending_len.at[1].set(7))
+    batch = jax.tree.map(lambda x: jnp.stack([x, x]), s)
+    pushed = jax.jit(jax.vmap(lambda st, w: messages.push(st, 1, params, when=w)))(batch, jnp.array([False, True]))
+    kept, sent = (jax.tree.map(lambda x, i=i: x[i], pushed) for i in (0, 1))
+    for new, old in zip(jax.tree.leaves(kept), jax.tree.leaves(s)):
+        np.testing.assert_array_equal(np.asarray(new), np.asarray(old))
+    for new, old in zip(jax.tree.leaves(sent), jax.tree.leaves(messages.push(s, 1, params))):
+        np.testing.assert_array_equal(np.asarray(new), np.asarray(old))
+    assert int(sent.msg_count) == count + 1 and int(sent.msg_len[count % params.message_capacity]) == 7
+
+
 def test_message_range_limits_delivery(start):
     params = PARAMS.replace(message_range=1)
     world = jitted(params)
