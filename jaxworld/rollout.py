@@ -13,6 +13,36 @@ from jaxworld import types as T
 from jaxworld.policies import Policy, get_policy, team_policy, with_oracle_seats
 from jaxworld.policies.population import HABITS, Population
 
+def compiler_options() -> dict:
+    """XLA options for the whole-episode programs: on the CPU, LLVM's optimisation level 1 instead of the
+    default 2, which compiles these large programs about a quarter faster and runs them as fast
+    (BENCHMARKS.md, world throughput); elsewhere XLA's defaults (not measured off the CPU)."""
+    return {"xla_backend_optimization_level": 1} if jax.default_backend() == "cpu" else {}
+
+
+def _world_jit(static_argnames: tuple[str, ...]):
+    """jax.jit with :func:`compiler_options`, decided at the first call (when the backend is known; at
+    import it would start the backend before a CLI has set its flags)."""
+
+    def wrap(fun):
+        jitted = []
+
+        def compiled():
+            if not jitted:
+                jitted.append(jax.jit(fun, static_argnames=static_argnames, compiler_options=compiler_options()))
+            return jitted[0]
+
+        @functools.wraps(fun)
+        def call(*args, **kwargs):
+            return compiled()(*args, **kwargs)
+
+        call.lower = lambda *args, **kwargs: compiled().lower(*args, **kwargs)
+        call._cache_size = lambda: compiled()._cache_size()
+        return call
+
+    return wrap
+
+
 # Frames per decision round of run_episode. Under vmap a round lasts as long as its slowest episode, so a
 # bound keeps one long skill from holding the batch; results do not depend on it (BENCHMARKS.md, world throughput, on the round length).
 ROUND_FRAMES = 32
@@ -34,7 +64,7 @@ def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.Stat
     return jax.lax.while_loop(lambda s: ~s.done, body, state)
 
 
-@functools.partial(jax.jit, static_argnames=("agents",))
+@_world_jit(static_argnames=("agents",))
 def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params):
     """Final states and metrics of a batch of episode specs played to their end by the team `agents`.
     The costs of `params` are traced: another cost reuses the compiled program."""
@@ -43,7 +73,7 @@ def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params):
     return final, jax.vmap(dynamics.metrics)(final)
 
 
-@functools.partial(jax.jit, static_argnames=("agents",))
+@_world_jit(static_argnames=("agents",))
 def sweep_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], worlds: T.Params):
     """Metrics [W, B] of every episode of `specs` in every world of `worlds` (:func:`types.stack_params`),
     in one program (vmap over the costs, then over the episodes)."""
@@ -95,7 +125,7 @@ def sweep(ids: list[str], agents: tuple[str, ...], worlds: list[T.Params], batch
     return dynamics.exact_metrics({k: np.concatenate(v, axis=1) for k, v in out.items()})
 
 
-@functools.partial(jax.jit, static_argnames=("agents", "population"))
+@_world_jit(static_argnames=("agents", "population"))
 def mix_sweep_batch(specs: T.EpisodeSpec, agents: tuple, population: Population, rates: jax.Array,
                     params: T.Params):
     """Metrics [M, B] of every episode of `specs` for every habit mix of `rates` (float[M, len(HABITS)]):

@@ -131,3 +131,16 @@ def test_an_episode_and_its_rare_twin_differ_in_the_containers_only():
         rooms = set(np.asarray(enough.obj_room[t]).tolist())
         assert int(enough.bed_room) not in rooms and len(rooms) <= generator.TARGET_ROOMS
         assert len(set(np.asarray(rare.obj_room)[T.NUM_TARGETS:T.NUM_TARGETS + 2].tolist())) == 1
+
+
+def test_the_batch_programs_compile_at_llvm_level_1_on_the_cpu_and_give_the_same_episodes():
+    """On the CPU the whole-episode programs compile with LLVM's level 1 (a quarter faster to compile);
+    their episodes are bit for bit those of XLA's default level."""
+    if jax.default_backend() != "cpu":
+        pytest.skip("the option is the CPU's only")
+    assert rollout.compiler_options() == {"xla_backend_optimization_level": 1}
+    specs, params = episodes.specs(episodes.split_ids("test", 2)), T.Params(max_frames=300)
+    plain = jax.jit(rollout.run_batch.__wrapped__, static_argnames=("agents",))
+    for got, want in zip(jax.tree.leaves(rollout.run_batch(specs, ("heuristic",), params)),
+                         jax.tree.leaves(plain(specs, ("heuristic",), params))):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
