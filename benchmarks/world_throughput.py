@@ -1,6 +1,13 @@
 """Frames per second of whole heuristic episodes, batched (and sharded over local devices).
 
     python benchmarks/world_throughput.py --batch 1024 4096 --devices 1 2
+    python benchmarks/world_throughput.py --batch 4096 --devices 1 --peers   # beside JaxMARL Overcooked
+
+`--peers` (needs jaxmarl: `pip install -e '.[bench]'`) also times JaxMARL's Overcooked in the same
+process, at the same batch, with random actions for its 400-step episodes (auto-reset), alternating
+with the world's runs. Units differ: a world frame is 1/17 of a move in tw1, an Overcooked step is one
+action of each agent; so it reports both frames/s against env steps/s and agent actions/s (the world's
+decisions, Overcooked's two actions a step).
 
 Each device count runs in its own process (XLA fixes it at start-up). Prints a table, writes JSON.
 Outputs of every frame stay alive: the final states feed the metrics that are read back. The first call
@@ -59,6 +66,75 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
     }
 
 
+OVERCOOKED_STEPS = 400  # JaxMARL Overcooked's episode length
+
+
+def overcooked_program(batch: int):
+    """A jitted run of `batch` Overcooked environments for OVERCOOKED_STEPS steps with random actions
+    (auto-reset), returning the summed reward so every step's outputs stay alive."""
+    import jax
+    import jax.numpy as jnp
+
+    try:
+        import jaxmarl
+    except ImportError as e:
+        raise SystemExit(f"--peers needs jaxmarl (pip install -e '.[bench]'): {e}") from None
+    env = jaxmarl.make("overcooked")
+    n_actions = [env.action_space(a).n for a in env.agents]
+
+    @jax.jit
+    def run(key):
+        keys = jax.random.split(key, batch)
+        _, state = jax.vmap(env.reset)(keys)
+
+        def one(carry, step_key):
+            state, total = carry
+            act_keys = jax.random.split(step_key, len(env.agents) + 1)
+            actions = {a: jax.random.randint(act_keys[i], (batch,), 0, n) for i, (a, n) in enumerate(zip(env.agents, n_actions))}
+            _, state, reward, _, _ = jax.vmap(env.step)(jax.random.split(act_keys[-1], batch), state, actions)
+            return (state, total + sum(reward.values()).sum()), None
+
+        (_, total), _ = jax.lax.scan(one, (state, jnp.float32(0)), jax.random.split(key, OVERCOOKED_STEPS))
+        return total
+
+    return run, len(env.agents)
+
+
+def measure_peers(batch: int, agents: str, repeats: int) -> dict:
+    """The world's whole episodes and Overcooked's steps, alternated in one process (best of `repeats`)."""
+    import jax
+    import numpy as np
+
+    from jaxworld import batch as batching
+    from jaxworld import episodes, policies, rollout
+    from jaxworld import types as T
+
+    params = policies.with_oracle_seats(T.Params(), (agents,))
+    specs, _ = batching.pad_to_devices(episodes.specs(episodes.split_ids("train", batch)))
+    specs = batching.shard(specs)
+    world = rollout.run_batch.lower(specs, (agents,), params).compile()
+    overcooked, n_agents = overcooked_program(batch)
+    key = jax.random.key(0)
+    jax.block_until_ready(world(specs, params))
+    jax.block_until_ready(overcooked(key))
+    best = {"world": float("inf"), "overcooked": float("inf")}
+    for r in range(repeats):
+        for name in (("world", "overcooked") if r % 2 == 0 else ("overcooked", "world")):
+            t0 = time.perf_counter()
+            if name == "world":
+                _, m = world(specs, params)
+                frames, decisions = int(np.asarray(m["frames"]).sum()), int(np.asarray(m["decisions"]).sum())
+            else:
+                jax.block_until_ready(overcooked(key))
+            best[name] = min(best[name], time.perf_counter() - t0)
+    frames_s, steps_s = frames / best["world"], batch * OVERCOOKED_STEPS / best["overcooked"]
+    decisions_s, actions_s = decisions / best["world"], n_agents * steps_s
+    return {"agents": agents, "batch": batch, "devices": jax.device_count(), "world_frames_per_s": frames_s,
+            "overcooked_steps_per_s": steps_s, "frames_vs_steps": frames_s / steps_s,
+            "world_decisions_per_s": decisions_s, "overcooked_actions_per_s": actions_s,
+            "actions_ratio": decisions_s / actions_s}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, nargs="+", default=[1024, 4096])
@@ -66,18 +142,25 @@ def main() -> None:
     ap.add_argument("--agents", default="heuristic")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--json", default="benchmarks/results/world_throughput.json")
+    ap.add_argument("--peers", action="store_true", help="also time JaxMARL Overcooked beside the world")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps([measure(b, args.agents, args.repeats) for b in args.batch]))
+        rows = [measure(b, args.agents, args.repeats) for b in args.batch]
+        peers = [measure_peers(b, args.agents, args.repeats) for b in args.batch] if args.peers else []
+        print(json.dumps({"rows": rows, "peers": peers}))
         return
-    rows = []
+    rows, peers = [], []
     for d in args.devices:
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={d}")
         cmd = [sys.executable, __file__, "--worker", "--agents", args.agents, "--repeats", str(args.repeats),
-               "--batch", *map(str, args.batch)]
-        out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
-        rows += json.loads(out.strip().splitlines()[-1])
+               "--batch", *map(str, args.batch)] + (["--peers"] if args.peers else [])
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if done.returncode:
+            raise SystemExit(done.stderr.strip().splitlines()[-1] if done.stderr.strip() else f"worker failed ({done.returncode})")
+        got = json.loads(done.stdout.strip().splitlines()[-1])
+        rows += got["rows"]
+        peers += got["peers"]
     print("| agents | devices | batch | frames/s | episodes/s | s per batch | trace + compile (s) | first call (s) "
           "| state bytes/episode | Comp. |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -86,10 +169,19 @@ def main() -> None:
               f"{r['episodes_per_s']:.1f} | {r['seconds_per_batch']:.2f} | {r['trace_compile_s']:.1f} | "
               f"{r['first_call_s']:.1f} | "
               f"{r['state_bytes_per_episode']:,} | {r['transport_rate']:.3f} |")
+    if peers:
+        print("\nBeside JaxMARL Overcooked, alternated in one process (random Overcooked actions):\n")
+        print("| devices | batch | world frames/s | Overcooked steps/s | ratio | world decisions/s "
+              "| Overcooked agent actions/s | ratio |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in peers:
+            print(f"| {r['devices']} | {r['batch']} | {r['world_frames_per_s']:,.0f} | {r['overcooked_steps_per_s']:,.0f} | "
+                  f"{r['frames_vs_steps']:.2f}x | {r['world_decisions_per_s']:,.0f} | "
+                  f"{r['overcooked_actions_per_s']:,.0f} | {r['actions_ratio']:.3f}x |")
     from jaxworld.files import write_json_atomic
 
     write_json_atomic(args.json, {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                                  "date": time.strftime("%Y-%m-%d"), "rows": rows})
+                                  "date": time.strftime("%Y-%m-%d"), "rows": rows, "peers": peers})
     print(f"wrote {args.json}")
 
 
