@@ -217,6 +217,31 @@ def test_static_and_dynamic_caches_give_the_same_answers(tiny_model, monkeypatch
         HFBackend(tiny_model, kv_cache="paged")
 
 
+def test_a_sliding_window_model_decodes_with_the_dynamic_cache(tiny_model, tmp_path):
+    """A model whose layers slide (Mistral here) gets no static cache (its layers keep their own slots):
+    its decoding loop runs on the dynamic cache, with the logits of the whole sequence."""
+    import torch
+    from transformers import AutoTokenizer, MistralConfig, MistralForCausalLM
+
+    tokenizer = AutoTokenizer.from_pretrained(tiny_model)
+    config = MistralConfig(vocab_size=len(tokenizer), hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                           num_attention_heads=2, num_key_value_heads=2, sliding_window=8,
+                           pad_token_id=tokenizer.pad_token_id, eos_token_id=tokenizer.eos_token_id)
+    torch.manual_seed(0)
+    folder = tmp_path / "mistral"
+    MistralForCausalLM(config).save_pretrained(folder)
+    tokenizer.save_pretrained(folder)
+    backend = HFBackend(str(folder), batch_size=4)
+    prompts = [backend._encode("frame 0/3000 room" + " <Kitchen>" * i) for i in range(1, 4)]
+    decoding = backend._start(prompts, room=2)
+    assert decoding.filled is None  # the dynamic cache
+    with torch.no_grad():
+        logits = decoding.logits()
+        for row, p in enumerate(prompts):
+            alone = backend.model(input_ids=torch.tensor([p])).logits[0, -1]
+            torch.testing.assert_close(logits[row], alone, atol=1e-4, rtol=1e-4)
+
+
 def test_shared_prefix_leaves_every_prompt_a_token_of_its_own():
     from agents.llm.hf import _shared_prefix
 

@@ -60,10 +60,17 @@ def _generator(seed: int | None) -> torch.Generator:
     return gen
 
 
+def _plain_static_layer():
+    from transformers.cache_utils import StaticLayer
+
+    return StaticLayer
+
+
 @functools.lru_cache(maxsize=1)
 def _static_cache_class():
     """transformers' StaticCache when its layers fill themselves in order (`cumulative_length`, as in
-    transformers 5.2x), which a shared prefix's cache is copied into; None otherwise (a dynamic cache)."""
+    transformers 5.2x), which a shared prefix's cache is copied into; None otherwise (a dynamic cache).
+    Only models whose layers all get plain static layers use it (see `_start`)."""
     try:
         from transformers.cache_utils import StaticCache, StaticLayer
     except ImportError:
@@ -362,11 +369,11 @@ class HFBackend:
             head = self.model(input_ids=torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device),
                               use_cache=True, logits_to_keep=1).cache
         if static is None:
-            mask = torch.cat([torch.ones((n, shared), dtype=torch.long, device=self.device), rest], 1)
-            if head is not None:
-                head.batch_repeat_interleave(n)
-            return _Decoding(self.model, head, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0), None)
+            return self._dynamic(n, shared, head, ids, rest)
         cache = static(config=self.model.config, max_cache_len=width + room)
+        if not all(type(layer) is _plain_static_layer() for layer in cache.layers):
+            # Sliding-window (or other) layers keep their own slots: the dynamic cache serves them.
+            return self._dynamic(n, shared, head, ids, rest)
         mask = torch.zeros((n, width + room), dtype=torch.long, device=self.device)
         mask[:, :shared] = 1
         mask[:, shared:width] = rest
@@ -378,6 +385,13 @@ class HFBackend:
                 layer.values[:, :, :shared] = values
                 layer.cumulative_length.fill_(shared)
         return _Decoding(self.model, cache, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0), width)
+
+    def _dynamic(self, n: int, shared: int, head, ids: torch.Tensor, rest: torch.Tensor) -> _Decoding:
+        """`_start` with a dynamic cache: the shared prefix's cache (`head`, if any) repeated per row."""
+        mask = torch.cat([torch.ones((n, shared), dtype=torch.long, device=self.device), rest], 1)
+        if head is not None:
+            head.batch_repeat_interleave(n)
+        return _Decoding(self.model, head, ids, mask, shared + (rest.cumsum(-1) - 1).clamp(min=0), None)
 
     def _finish(self, tokens: list[int], request: Request, prompt_len: int) -> Response:
         """Cut at the first stop token and stop string."""
