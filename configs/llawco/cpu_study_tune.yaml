@@ -1,8 +1,11 @@
 # Choosing the SFT recipe on train episodes (never the test ones): the study's traces and backbone
 # (run the study's chain first), evaluated on 96 train episodes from 100000 (the ceiling's tuning
-# episodes). The two recipes tried are in docs/cpu_study/tuning/:
+# episodes). The recipes tried are in docs/cpu_study/tuning/:
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.learning_rate=1e-3 sft.max_steps=40 sft.warmup_steps=4
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml
+#   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.lora=true sft.rank=16 sft.alpha=32 sft.learning_rate=2e-3
+#   llawco ablate --config configs/llawco/cpu_study_tune.yaml run_dir=runs/llawco/tune_lr1e-4 \
+#       sft_cache=runs/llawco/tune_lr1e-4/sft-cache sft.learning_rate=1e-4 sft.max_steps=240 sft.warmup_steps=24
 name: cpu_study_tune
 run_dir: runs/llawco/cpu_study_tune
 traces: runs/llawco/cpu_study/traces
