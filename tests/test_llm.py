@@ -204,8 +204,9 @@ def test_static_and_dynamic_caches_give_the_same_answers(tiny_model, monkeypatch
             for i in range(5)]
     free = [Request.chat([{"role": "user", "content": f"say {i}"}], Sampling(temperature=0.8, max_tokens=6), i)
             for i in range(3)]
-    def answers(**options):
-        greedy = HFBackend(tiny_model, batch_size=8, allowed_decoding="greedy", **options)
+
+    def answers(**backend_options):
+        greedy = HFBackend(tiny_model, batch_size=8, allowed_decoding="greedy", **backend_options)
         return [(r.text, r.completion_tokens) for r in greedy.generate(reqs + free)]
 
     static = answers()
