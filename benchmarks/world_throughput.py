@@ -26,9 +26,10 @@ import sys
 import time
 
 
-def measure(batch: int, agents: str, repeats: int) -> dict:
+def world_program(batch: int, agents: str):
+    """The world's whole-episode program for `batch` train episodes, compiled, with its inputs and the
+    first call's times: trace (lowering), compile, and the first run (as the world issue counts them)."""
     import jax
-    import numpy as np
 
     from jaxworld import policies, rollout
     from jaxworld import batch as batching
@@ -36,19 +37,26 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
     from jaxworld import types as T
 
     params = policies.with_oracle_seats(T.Params(), (agents,))
-    ids = (episodes.split_ids("train", batch))
-    specs, _ = batching.pad_to_devices(episodes.specs(ids))
+    specs, _ = batching.pad_to_devices(episodes.specs(episodes.split_ids("train", batch)))
     specs = batching.shard(specs)
-    # The first call, split as the world issue counts it: trace (lowering) and compile, then the run.
     t0 = time.perf_counter()
     lowered = rollout.run_batch.lower(specs, (agents,), params)
     t1 = time.perf_counter()
     program = lowered.compile()
     t2 = time.perf_counter()
-    final, m = program(specs, params)
-    jax.block_until_ready(m)
-    first_s = time.perf_counter() - t0
-    trace_s, compile_s = t1 - t0, t2 - t1
+    jax.block_until_ready(program(specs, params))
+    times = {"trace_s": t1 - t0, "compile_s": t2 - t1, "first_call_s": time.perf_counter() - t0}
+    return program, specs, params, times
+
+
+def measure(batch: int, agents: str, repeats: int, world=None) -> dict:
+    """Best of `repeats` runs of the world's program (`world`: world_program's result, else built here)."""
+    import jax
+    import numpy as np
+
+    from jaxworld import rollout
+
+    program, specs, params, times = world or world_program(batch, agents)
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -60,8 +68,8 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
         "agents": agents, "batch": batch, "devices": jax.device_count(), "state_bytes_per_episode": state_bytes,
         "seconds_per_batch": best,
         "episode_frames": frames, "seconds": best, "frames_per_s": frames / best,
-        "episodes_per_s": batch / best, "first_call_s": first_s, "trace_s": trace_s, "compile_s": compile_s,
-        "trace_compile_s": trace_s + compile_s, "compiler_options": rollout.compiler_options(),
+        "episodes_per_s": batch / best, **times, "trace_compile_s": times["trace_s"] + times["compile_s"],
+        "compiler_options": rollout.compiler_options(),
         "transport_rate": float(np.asarray(m["transport_rate"]).mean()),
     }
 
@@ -100,22 +108,15 @@ def overcooked_program(batch: int):
     return run, len(env.agents)
 
 
-def measure_peers(batch: int, agents: str, repeats: int) -> dict:
-    """The world's whole episodes and Overcooked's steps, alternated in one process (best of `repeats`)."""
+def measure_peers(batch: int, agents: str, repeats: int, world=None) -> dict:
+    """The world's whole episodes and Overcooked's steps, alternated in one process (best of `repeats`;
+    `world`: world_program's result, else built here)."""
     import jax
     import numpy as np
 
-    from jaxworld import batch as batching
-    from jaxworld import episodes, policies, rollout
-    from jaxworld import types as T
-
-    params = policies.with_oracle_seats(T.Params(), (agents,))
-    specs, _ = batching.pad_to_devices(episodes.specs(episodes.split_ids("train", batch)))
-    specs = batching.shard(specs)
-    world = rollout.run_batch.lower(specs, (agents,), params).compile()
+    world, specs, params, _ = world or world_program(batch, agents)
     overcooked, n_agents = overcooked_program(batch)
     key = jax.random.key(0)
-    jax.block_until_ready(world(specs, params))
     jax.block_until_ready(overcooked(key))
     best = {"world": float("inf"), "overcooked": float("inf")}
     for r in range(repeats):
@@ -146,8 +147,12 @@ def main() -> None:
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        rows = [measure(b, args.agents, args.repeats) for b in args.batch]
-        peers = [measure_peers(b, args.agents, args.repeats) for b in args.batch] if args.peers else []
+        rows, peers = [], []
+        for b in args.batch:
+            world = world_program(b, args.agents)  # compiled once, for both measurements
+            rows.append(measure(b, args.agents, args.repeats, world))
+            if args.peers:
+                peers.append(measure_peers(b, args.agents, args.repeats, world))
         print(json.dumps({"rows": rows, "peers": peers}))
         return
     rows, peers = [], []
