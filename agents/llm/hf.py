@@ -60,17 +60,11 @@ def _generator(seed: int | None) -> torch.Generator:
     return gen
 
 
-def _plain_static_layer():
-    from transformers.cache_utils import StaticLayer
-
-    return StaticLayer
-
-
 @functools.lru_cache(maxsize=1)
 def _static_cache_class():
     """transformers' StaticCache when its layers fill themselves in order (`cumulative_length`, as in
     transformers 5.2x), which a shared prefix's cache is copied into; None otherwise (a dynamic cache).
-    Only models whose layers all get plain static layers use it (see `_start`)."""
+    Only models whose layers all get plain static layers use it (`HFBackend._usable_static_cache`)."""
     try:
         from transformers.cache_utils import StaticCache, StaticLayer
     except ImportError:
@@ -204,10 +198,23 @@ class HFBackend:
         self.name = f"hf:{os.path.basename(os.path.normpath(model))}" + (f"+{os.path.basename(adapter)}" if adapter else "")
         if self.tokenizer.pad_token_id is None:
             self.tokenizer.pad_token = self.tokenizer.eos_token
+        self._static_cache = self._usable_static_cache() if kv_cache == "static" else None
         eos = self.model.generation_config.eos_token_id
         eos = eos if isinstance(eos, list) else [eos]
         self.stop_ids = {i for i in eos + [self.tokenizer.eos_token_id] if i is not None}
         self._answer_memo: dict[tuple[str, str], list[int]] = {}
+
+    def _usable_static_cache(self):
+        """StaticCache when this transformers and this model both suit it, else None (the dynamic cache):
+        sliding-window layers (Mistral, Gemma) keep their own rolling slots, which the shared prefix's
+        copy and the slot-per-token mask of `_Decoding` do not fit."""
+        static = _static_cache_class()
+        if static is None:
+            return None
+        from transformers.cache_utils import StaticLayer
+
+        layers = static(config=self.model.config, max_cache_len=1).layers
+        return static if all(type(layer) is StaticLayer for layer in layers) else None
 
     # -- prompts
     def prompt_text(self, r: Request) -> str:
@@ -356,14 +363,14 @@ class HFBackend:
         run once and its cache repeated for every row; each row's rest follows it, left padded, so the pads
         sit between the prefix and the rest, masked out, and positions continue the prefix. Without a
         shared prefix: the whole prompts left padded. The cache is static unless `kv_cache: dynamic`, or
-        this transformers has no StaticCache that fills in order (see `_Decoding`)."""
+        this transformers or this model does not suit one (`_usable_static_cache`)."""
         n = len(prompts)
         shared = _shared_prefix(prompts) if self.share_prefix and n > 1 else 0
         if shared < MIN_SHARED_PREFIX:
             shared = 0
         ids, rest = self._padded([p[shared:] for p in prompts])
         width = shared + ids.shape[1]
-        static = _static_cache_class() if self.kv_cache == "static" else None
+        static = self._static_cache
         head = None
         if shared:
             head = self.model(input_ids=torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device),
@@ -371,9 +378,6 @@ class HFBackend:
         if static is None:
             return self._dynamic(n, shared, head, ids, rest)
         cache = static(config=self.model.config, max_cache_len=width + room)
-        if not all(type(layer) is _plain_static_layer() for layer in cache.layers):
-            # Sliding-window (or other) layers keep their own slots: the dynamic cache serves them.
-            return self._dynamic(n, shared, head, ids, rest)
         mask = torch.zeros((n, width + room), dtype=torch.long, device=self.device)
         mask[:, :shared] = 1
         mask[:, shared:width] = rest
