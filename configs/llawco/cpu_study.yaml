@@ -22,7 +22,7 @@ answers: texts
 analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0}
 reflect_agents: [0]
 manual_laws: ../laws/manual.yaml
-sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0003, warmup_steps: 12, max_length: 768, max_steps: 120, seed: 0}
+sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0001, warmup_steps: 24, max_length: 768, max_steps: 240, seed: 0}
 eval: {config: ../eval/llawco_study.yaml}
 sft_cache: runs/llawco/cpu_study/sft-cache
 ablate:

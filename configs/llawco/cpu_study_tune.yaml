@@ -2,10 +2,10 @@
 # (run the study's chain first), evaluated on 96 train episodes from 100000 (the ceiling's tuning
 # episodes). The recipes tried are in docs/cpu_study/tuning/:
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.learning_rate=1e-3 sft.max_steps=40 sft.warmup_steps=4
-#   llawco ablate --config configs/llawco/cpu_study_tune.yaml
-#   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.lora=true sft.rank=16 sft.alpha=32 sft.learning_rate=2e-3
-#   llawco ablate --config configs/llawco/cpu_study_tune.yaml run_dir=runs/llawco/tune_lr1e-4 \
-#       sft_cache=runs/llawco/tune_lr1e-4/sft-cache sft.learning_rate=1e-4 sft.max_steps=240 sft.warmup_steps=24
+#   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.learning_rate=3e-4 sft.max_steps=120 sft.warmup_steps=12
+#   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.lora=true sft.rank=16 sft.alpha=32 \
+#       sft.learning_rate=2e-3 sft.max_steps=120 sft.warmup_steps=12
+#   llawco ablate --config configs/llawco/cpu_study_tune.yaml    (the recipe the study uses: lr 1e-4, 240 steps)
 name: cpu_study_tune
 run_dir: runs/llawco/cpu_study_tune
 traces: runs/llawco/cpu_study/traces
@@ -22,7 +22,7 @@ answers: texts
 analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0}
 reflect_agents: [0]
 manual_laws: ../laws/manual.yaml
-sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0003, warmup_steps: 12, max_length: 768, max_steps: 120, seed: 0}
+sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0001, warmup_steps: 24, max_length: 768, max_steps: 240, seed: 0}
 eval: {config: ../eval/llawco_study.yaml, overrides: [split=train, start=100000, episodes=96, batch_size=96]}
 sft_cache: runs/llawco/cpu_study_tune/sft-cache
 ablate:
