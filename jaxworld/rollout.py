@@ -7,6 +7,7 @@ import functools
 
 import jax
 import numpy as np
+from jax.sharding import PartitionSpec
 
 from jaxworld import batch, dynamics, episodes
 from jaxworld import types as T
@@ -64,13 +65,35 @@ def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.Stat
     return jax.lax.while_loop(lambda s: ~s.done, body, state)
 
 
-@_world_jit(static_argnames=("agents",))
-def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params):
+@_world_jit(static_argnames=("agents", "split"))
+def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params, split: bool = True):
     """Final states and metrics of a batch of episode specs played to their end by the team `agents`.
-    The costs of `params` are traced: another cost reuses the compiled program."""
+    The costs of `params` are traced: another cost reuses the compiled program. With `split`, a batch
+    that divides by the local device count is split over the devices, each playing its share in its
+    own loop; without it, one loop plays the whole batch. The results are the same."""
     policy = team_policy(agents)
-    final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
-    return final, jax.vmap(dynamics.metrics)(final)
+
+    def play(specs, params):
+        final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+        return final, jax.vmap(dynamics.metrics)(final)
+
+    return (_per_device(play, specs) if split else play)(specs, params)
+
+
+def _per_device(play, specs):
+    """`play(specs, params)` run by each local device on its share of the batch, in its own loops.
+
+    Under plain jit a sharded batch's while loop is one loop for all devices: each iteration's
+    condition is an all-reduce, so every device waits for the slowest lane anywhere. shard_map gives
+    each device its own loop, which ends with its own episodes. A batch that does not divide by the
+    device count (or one device) runs as it is. The world has no collectives, so shard_map's
+    varying-axis checks (check_vma) are off."""
+    mesh = batch.mesh()
+    n = jax.tree.leaves(specs)[0].shape[0]
+    if mesh.size == 1 or n % mesh.size:
+        return play
+    return jax.shard_map(play, mesh=mesh, in_specs=(PartitionSpec("batch"), PartitionSpec()),
+                         out_specs=PartitionSpec("batch"), check_vma=False)
 
 
 @_world_jit(static_argnames=("agents",))
@@ -102,7 +125,7 @@ def run(ids: list[str], agents: tuple[str, ...] = ("heuristic",), params: T.Para
         specs, n = batch.pad_to_devices(episodes.specs(chunk)) if shard else (episodes.specs(chunk), len(chunk))
         if shard:
             specs = batch.shard(specs)
-        _, m = run_batch(specs, agents, params)
+        _, m = run_batch(specs, agents, params, split=shard)
         for k, v in m.items():
             out.setdefault(k, []).append(np.asarray(v)[:n])
     return dynamics.exact_metrics({k: np.concatenate(v) for k, v in out.items()})

@@ -34,6 +34,25 @@ def test_results_do_not_depend_on_batch_size_or_sharding(tdw24, results):
         np.testing.assert_array_equal(small_unsharded[key], ref, err_msg=key)
 
 
+def test_each_device_plays_its_share_in_its_own_loop(tdw24):
+    """With 2 devices (conftest), run_batch gives each device its own episode loop: the compiled
+    program has no cross-device collective, and its states equal one global loop's bit for bit."""
+    import jax
+
+    assert jax.device_count() == 2
+    specs = batch.shard(episodes.specs(tdw24[:6]))
+    args = (specs, ("heuristic",), T.Params())
+
+    def hlo(split):
+        return rollout.run_batch.lower(*args, split=split).compile().as_text()
+
+    assert "all-reduce" not in hlo(True) and "all-gather" not in hlo(True)
+    assert "all-reduce" in hlo(False)  # the one loop's condition, gathered from both devices
+    split, one_loop = rollout.run_batch(*args), rollout.run_batch(*args, split=False)
+    for got, want in zip(jax.tree.leaves(split), jax.tree.leaves(one_loop)):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
 def test_mixed_team(tdw24):
     m = rollout.run(tdw24[:4], ("heuristic", "random"), batch_size=4)
     assert m["transport_rate"].shape == (4,)
