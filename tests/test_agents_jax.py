@@ -40,16 +40,12 @@ def test_each_device_plays_its_share_in_its_own_loop(tdw24):
     import jax
 
     assert jax.device_count() == 2
-    specs = batch.shard(episodes.specs(tdw24[:6]))
-    args = (specs, ("heuristic",), T.Params())
-
-    def hlo(split):
-        return rollout.run_batch.lower(*args, split=split).compile().as_text()
-
-    assert "all-reduce" not in hlo(True) and "all-gather" not in hlo(True)
-    assert "all-reduce" in hlo(False)  # the one loop's condition, gathered from both devices
-    split, one_loop = rollout.run_batch(*args), rollout.run_batch(*args, split=False)
-    for got, want in zip(jax.tree.leaves(split), jax.tree.leaves(one_loop)):
+    specs, params = batch.shard(episodes.specs(tdw24[:6])), T.Params()
+    split, one_loop = (rollout.run_batch.lower(specs, ("heuristic",), params, split=s).compile()
+                       for s in (True, False))
+    assert "all-reduce" not in split.as_text() and "all-gather" not in split.as_text()
+    assert "all-reduce" in one_loop.as_text()  # the one loop's condition, gathered from both devices
+    for got, want in zip(jax.tree.leaves(split(specs, params)), jax.tree.leaves(one_loop(specs, params))):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
 
 

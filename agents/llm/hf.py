@@ -170,7 +170,6 @@ class HFBackend:
             raise ValueError(f"hf allowed_decoding must be score or greedy, got {allowed_decoding!r}")
         if kv_cache not in ("static", "dynamic"):
             raise ValueError(f"hf kv_cache must be static or dynamic, got {kv_cache!r}")
-        self.kv_cache = kv_cache  # the cache of our own decoding loops (see _Decoding)
         self.allowed_decoding = allowed_decoding
         self.share_prefix = bool(share_prefix)  # run a batch's shared prompt prefix once (see _start)
         from transformers import AutoModelForCausalLM, AutoTokenizer
