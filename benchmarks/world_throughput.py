@@ -79,7 +79,9 @@ OVERCOOKED_STEPS = 400  # JaxMARL Overcooked's episode length
 
 def overcooked_program(batch: int):
     """A jitted run of `batch` Overcooked environments for OVERCOOKED_STEPS steps with random actions
-    (auto-reset), returning the summed reward so every step's outputs stay alive."""
+    (auto-reset), returning the summed reward so every step's outputs stay alive. It takes one key per
+    environment; keys placed with `batch.shard` spread the environments over the devices, as the
+    world's episodes are."""
     import jax
     import jax.numpy as jnp
 
@@ -91,18 +93,18 @@ def overcooked_program(batch: int):
     n_actions = [env.action_space(a).n for a in env.agents]
 
     @jax.jit
-    def run(key):
-        keys = jax.random.split(key, batch)
+    def run(keys):
         _, state = jax.vmap(env.reset)(keys)
 
-        def one(carry, step_key):
-            state, total = carry
-            act_keys = jax.random.split(step_key, len(env.agents) + 1)
-            actions = {a: jax.random.randint(act_keys[i], (batch,), 0, n) for i, (a, n) in enumerate(zip(env.agents, n_actions))}
-            _, state, reward, _, _ = jax.vmap(env.step)(jax.random.split(act_keys[-1], batch), state, actions)
-            return (state, total + sum(reward.values()).sum()), None
+        def one(carry, _):
+            state, keys, total = carry
+            split = jax.vmap(lambda k: jax.random.split(k, len(env.agents) + 2))(keys)
+            actions = {a: jax.vmap(lambda k, n=n: jax.random.randint(k, (), 0, n))(split[:, i])
+                       for i, (a, n) in enumerate(zip(env.agents, n_actions))}
+            _, state, reward, _, _ = jax.vmap(env.step)(split[:, -1], state, actions)
+            return (state, split[:, -2], total + sum(reward.values()).sum()), None
 
-        (_, total), _ = jax.lax.scan(one, (state, jnp.float32(0)), jax.random.split(key, OVERCOOKED_STEPS))
+        (_, _, total), _ = jax.lax.scan(one, (state, keys, jnp.float32(0)), None, length=OVERCOOKED_STEPS)
         return total
 
     return run, len(env.agents)
@@ -115,9 +117,12 @@ def measure_peers(batch: int, agents: str, repeats: int, world=None) -> dict:
     import numpy as np
 
     world, specs, params, _ = world or world_program(batch, agents)
+    from jaxworld import batch as batching
+
     overcooked, n_agents = overcooked_program(batch)
-    key = jax.random.key(0)
-    jax.block_until_ready(overcooked(key))
+    keys, _ = batching.pad_to_devices(jax.random.split(jax.random.key(0), batch))
+    keys, n_envs = batching.shard(keys), keys.shape[0]
+    jax.block_until_ready(overcooked(keys))
     best = {"world": float("inf"), "overcooked": float("inf")}
     for r in range(repeats):
         for name in (("world", "overcooked") if r % 2 == 0 else ("overcooked", "world")):
@@ -126,9 +131,9 @@ def measure_peers(batch: int, agents: str, repeats: int, world=None) -> dict:
                 _, m = world(specs, params)
                 frames, decisions = int(np.asarray(m["frames"]).sum()), int(np.asarray(m["decisions"]).sum())
             else:
-                jax.block_until_ready(overcooked(key))
+                jax.block_until_ready(overcooked(keys))
             best[name] = min(best[name], time.perf_counter() - t0)
-    frames_s, steps_s = frames / best["world"], batch * OVERCOOKED_STEPS / best["overcooked"]
+    frames_s, steps_s = frames / best["world"], n_envs * OVERCOOKED_STEPS / best["overcooked"]
     decisions_s, actions_s = decisions / best["world"], n_agents * steps_s
     return {"agents": agents, "batch": batch, "devices": jax.device_count(), "world_frames_per_s": frames_s,
             "overcooked_steps_per_s": steps_s, "frames_vs_steps": frames_s / steps_s,
