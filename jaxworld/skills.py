@@ -60,8 +60,10 @@ def _pick(pred, on_true: Effect, on_false: Effect) -> Effect:
 def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array,
           waiting: jax.Array | bool = False) -> T.State:
     """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it.
-    `waiting`: the agent only waits out its primitive (`busy` counts down; the effect must be idle)."""
-    e = effect
+    `waiting`: the agent only waits out its primitive (`busy` counts down and `effect` is ignored)."""
+    # A waiting agent's effect is the idle one, which writes nothing: under vmap this selects a dozen
+    # scalars, not the whole state.
+    e = _pick(waiting, _effect(), effect)
     agents = jnp.arange(params.num_agents) == a
     objects = jnp.arange(T.NUM_OBJECTS)
     ends = e.outcome >= 0
@@ -276,7 +278,4 @@ def run_skill(state: T.State, a, params: T.Params) -> T.State:
     ctx = _Context(state, *object_locations(state))
     busy = state.busy[a] > 0
     effect = jax.lax.switch(_BRANCH_OF[jnp.clip(state.skill[a], 0, INVALID_SKILL)], branches, ctx)
-    # A busy agent's effect is the idle one, which writes nothing: under vmap this selects a dozen
-    # scalars, not the whole state.
-    effect = _pick(busy, _effect(), effect)
     return apply(state, a, effect, params, ctx.carrier, waiting=busy)
