@@ -116,9 +116,9 @@ def measure_peers(batch: int, agents: str, repeats: int, world=None) -> dict:
     import jax
     import numpy as np
 
-    world, specs, params, _ = world or world_program(batch, agents)
     from jaxworld import batch as batching
 
+    world, specs, params, _ = world or world_program(batch, agents)
     overcooked, n_agents = overcooked_program(batch)
     keys, _ = batching.pad_to_devices(jax.random.split(jax.random.key(0), batch))
     keys, n_envs = batching.shard(keys), keys.shape[0]

@@ -369,14 +369,13 @@ class HFBackend:
             shared = 0
         ids, rest = self._padded([p[shared:] for p in prompts])
         width = shared + ids.shape[1]
-        static = self._static_cache
         head = None
         if shared:
             head = self.model(input_ids=torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device),
                               use_cache=True, logits_to_keep=1).cache
-        if static is None:
+        if self._static_cache is None:
             return self._dynamic(n, shared, head, ids, rest)
-        cache = static(config=self.model.config, max_cache_len=width + room)
+        cache = self._static_cache(config=self.model.config, max_cache_len=width + room)
         mask = torch.zeros((n, width + room), dtype=torch.long, device=self.device)
         mask[:, :shared] = 1
         mask[:, shared:width] = rest
