@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
 
@@ -65,6 +66,20 @@ def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.Stat
     return jax.lax.while_loop(lambda s: ~s.done, body, state)
 
 
+def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
+    """Final states of a batch of episodes, bit for bit those of vmapping :func:`run_episode`, in one loop
+    over the batch. vmap of a while loop selects every episode's whole state at every round, to keep
+    the finished ones as they are; a finished episode's round already keeps it so (nobody decides and
+    its frame loop does not run), so this loop needs no select."""
+    key = jax.random.key(0)
+
+    def one_round(s):
+        return dynamics.step_until_decision(s, policy(key, s, params), params, ROUND_FRAMES)
+
+    state = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
+    return jax.lax.while_loop(lambda s: ~jnp.all(s.done), jax.vmap(one_round), state)
+
+
 @_world_jit(static_argnames=("agents", "split"))
 def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params, split: bool = True):
     """Final states and metrics of a batch of episode specs played to their end by the team `agents`.
@@ -74,7 +89,7 @@ def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params, s
     policy = team_policy(agents)
 
     def play(specs, params):
-        final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+        final = play_batch(specs, policy, params)
         return final, jax.vmap(dynamics.metrics)(final)
 
     return (_per_device(play, specs) if split else play)(specs, params)
@@ -103,7 +118,7 @@ def sweep_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], worlds: T.Params)
     policy = team_policy(agents)
 
     def one_world(params):
-        final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+        final = play_batch(specs, policy, params)
         return jax.vmap(dynamics.metrics)(final)
 
     return jax.vmap(one_world)(worlds)
@@ -156,7 +171,7 @@ def mix_sweep_batch(specs: T.EpisodeSpec, agents: tuple, population: Population,
 
     def one_mix(r):
         policy = team_policy(agents, {population: population.policy(r)})
-        final = jax.vmap(lambda sp: run_episode(sp, policy, params))(specs)
+        final = play_batch(specs, policy, params)
         return jax.vmap(dynamics.metrics)(final)
 
     return jax.vmap(one_mix)(rates)

@@ -85,6 +85,33 @@ def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
     assert np.asarray(fast.decisions).sum() > 20
 
 
+@pytest.mark.parametrize("agents", [("oracle", "random"), ("heuristic",), "population"])
+def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
+    """rollout.play_batch drops vmap's per-episode select of the state; it relies on a finished episode's
+    round keeping the state bit for bit. Both hold for teams that message (the population's chatter)."""
+    import jax
+
+    from jaxworld import dynamics
+    from jaxworld.policies.population import Population
+
+    if agents == "population":
+        agents = (Population.of(chatter=0.5, wander=0.5, epsilon=0.5), "random")
+    params = policies.with_oracle_seats(T.Params(max_frames=800), agents)
+    policy = policies.team_policy(agents)
+    specs = episodes.specs(tdw24[:6])
+    per_episode = jax.jit(jax.vmap(lambda sp: rollout.run_episode(sp, policy, params)))(specs)
+    one_loop = jax.jit(lambda sp: rollout.play_batch(sp, policy, params))(specs)
+    for name, x, y in zip(T.State._fields, per_episode, one_loop):
+        for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+    assert np.asarray(one_loop.done).all()
+    again = jax.jit(jax.vmap(lambda s: dynamics.step_until_decision(s, policy(jax.random.key(0), s, params), params,
+                                                                    rollout.ROUND_FRAMES)))(one_loop)
+    for name, x, y in zip(T.State._fields, one_loop, again):
+        for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f"a finished round moved {name}")
+
+
 # Golden trajectories: exact outcomes of fixed episodes. A change here is a change of the world or of
 # the heuristic: bump WORLD_VERSION (jaxworld/types.py) and update these numbers in the same commit.
 GOLDEN = {
