@@ -88,14 +88,13 @@ RULE_LAWS = {
     "chatter": ("Talk When Necessary", "Send a message only when it changes your partner's plan."),
 }
 PATTERNS = tuple(RULE_LAWS)
-# Which laws bear on a skill, most specific first: a step cites the first whose law is in the set, else
-# none (the reflect stage then drops it). Check Before Acting bears only on the actions that can fail to
-# start (a grasp with full hands, a put or a transport with nothing held); as a catch-all for every
-# action its thought preceded every kind of action, and a model tuned on it learned nothing from it.
+# Which laws bear on a skill, in order: a step cites the first whose law is in the set, else the law
+# that bears on every action (only choose what can start now), else none.
+_ANY_ACTION = ("invalid",)
 _SKILL_PATTERNS = {
-    "grasp_container": ("no_container", "invalid"), "grasp_target": ("same_object", "no_container", "invalid"),
+    "grasp_container": ("no_container",), "grasp_target": ("same_object", "no_container"),
     "explore": ("redundant_explore", "re_explore"), "go_to": ("wander", "redundant_explore"),
-    "transport": ("small_trips", "left_in_hand", "invalid"), "put_in": ("no_container", "small_trips", "invalid"),
+    "transport": ("small_trips", "left_in_hand"), "put_in": ("no_container", "small_trips"),
     "send_message": ("chatter", "redundant_explore"), "wait": ("idle",),
 }
 _INVALID_RESULTS = {"hands_full", "unknown_object", "not_holding", "container_full", "wrong_kind",
@@ -338,7 +337,7 @@ def relevant_law(action: str, laws: list[Law]) -> Law | None:
     """The law of the set that bears on an action (by the action's skill, see _SKILL_PATTERNS), or None."""
     skill = next((s for s, prefix in _SKILL_PREFIXES if action.startswith(prefix)), None)
     by_pattern = {pattern_of(l): l for l in laws}
-    for p in _SKILL_PATTERNS.get(skill, ()):
+    for p in _SKILL_PATTERNS.get(skill, ()) + _ANY_ACTION:
         if p in by_pattern:
             return by_pattern[p]
     return None
@@ -347,8 +346,6 @@ def relevant_law(action: str, laws: list[Law]) -> Law | None:
 _FRAME = re.compile(r"frame (\d+)/(\d+)")
 _HOLD = re.compile(r"^hold: (.*)$", re.M)
 _ROOM_STATUS = re.compile(r"\) (all|part|none):")
-_HERE_STATUS = re.compile(r"^here: [^\n]*?\) (all|part|none):", re.M)
-_HERE_FACT = {"all": "this room fully seen", "part": "this room partly seen", "none": "this room unseen"}
 _OBJECT = re.compile(r"<[^<>\[\]]+>")
 
 
@@ -365,8 +362,7 @@ def _held(hand: str) -> tuple[int, bool]:
 
 def state_fact(observation: str, pattern: str | None) -> str:
     """One short fact read from an observation (the `compact` rendering) that the law's pattern turns on:
-    what the hands hold (what can start now depends on it), whether the room the agent is in is fully
-    seen (exploring it again is what the exploring laws forbid), how many rooms are left to explore, or
+    what the hands hold (what can start now depends on it), how many rooms are left to explore, or
     whether time is short (the last fifth of the budget, as the `left_in_hand` detector counts it). Facts
     are read or compared, never computed: a small model copies "holding 1 target" from the hands it is
     shown, but a frame count to subtract came out as one memorised number for every state."""
@@ -380,9 +376,6 @@ def state_fact(observation: str, pattern: str | None) -> str:
         if not n and not container:
             return "hands empty"
         return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
-    here = _HERE_STATUS.search(observation)
-    if pattern in ("redundant_explore", "re_explore") and here:
-        return _HERE_FACT[here.group(1)]
     if pattern in ("redundant_explore", "re_explore", "wander", "idle", "chatter") and statuses:
         left = sum(s != "all" for s in statuses)
         return f"{left} room{'s' if left != 1 else ''} left to explore"
@@ -396,7 +389,6 @@ def state_fact(observation: str, pattern: str | None) -> str:
 # takes them so that a fact costs few tokens.
 STATE_FACTS = (("hands empty", "time is short", "time enough")
                + tuple(f"holding {n} target{'s' if n != 1 else ''}{c}" for n in range(5) for c in ("", " in a container"))
-               + tuple(_HERE_FACT.values())
                + tuple(f"{n} room{'s' if n != 1 else ''} left to explore" for n in range(13)))
 
 

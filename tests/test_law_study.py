@@ -120,7 +120,7 @@ def test_short_thoughts_cite_a_law_and_a_fact_from_the_observation():
     assert analyst.reflect("", OBS, "go grasp container <bowl> (545)", laws) == \
         "Prioritize Containers | holding 1 target"
     assert analyst.reflect("", OBS, "explore current room <Office> (5000)", laws) == \
-        "Divide the Rooms | this room partly seen"
+        "Divide the Rooms | 2 rooms left to explore"
     # No law of the set bears on a transport: the thought cites none.
     assert relevant_law("transport objects I'm holding to the bed", laws) is None
     assert "Prioritize" not in analyst.reflect("", OBS, "transport objects I'm holding to the bed", laws)
@@ -129,23 +129,9 @@ def test_short_thoughts_cite_a_law_and_a_fact_from_the_observation():
     general = laws + [Law("Check Before Acting", "Only choose actions that can start now.")]
     assert relevant_law("transport objects I'm holding to the bed", general).name == "Check Before Acting"
     assert relevant_law("go grasp container <bowl> (545)", general).name == "Prioritize Containers"
-    # Check Before Acting bears only on actions that can fail to start. As the law of every action, it
-    # came before every kind of action in K = 1's data (grasping, transporting, exploring, going), and
-    # models tuned on it cited it 650-900 times an evaluation while holding objects, then went exploring.
-    assert relevant_law("explore current room <Office> (5000)", general[2:]) is None
-    assert relevant_law("go to <Kitchen> (1000)", general[2:]) is None
-    assert relevant_law("put <apple> (944) into the container <bowl> (545)", general[2:]).name == "Check Before Acting"
-    assert relevant_law("go grasp target object <apple> (9)", general[2:]).name == "Check Before Acting"
     # Facts are copied or compared, never computed: the hands for what can start now, the time phase.
     assert state_fact(OBS, "invalid") == "holding 1 target"
     assert state_fact(OBS, "chatter") == "2 rooms left to explore"
-    # The exploring laws turn on the room the agent is in: the model that read only the rooms left
-    # explored fully seen rooms in 259 of its 646 explores.
-    assert state_fact(OBS, "re_explore") == "this room partly seen"
-    assert state_fact(OBS.replace("(4000) part: -\nrooms", "(4000) all: -\nrooms"), "re_explore") == \
-        "this room fully seen"
-    assert state_fact(OBS.replace("(4000) part: -\nrooms", "(4000) none: -\nrooms"), "redundant_explore") == \
-        "this room unseen"
     assert state_fact(OBS, "left_in_hand") == "time enough"
     assert state_fact(OBS.replace("frame 1086/3000", "frame 2400/3000"), "left_in_hand") == "time is short"
     assert state_fact(OBS.replace("frame 1086/3000", "frame 2399/3000"), None) == "time enough"
