@@ -85,10 +85,11 @@ def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
     assert np.asarray(fast.decisions).sum() > 20
 
 
-@pytest.mark.parametrize("agents", [("oracle", "random"), ("heuristic",), "population"])
+@pytest.mark.parametrize("agents", [("oracle", "random"), "population"])
 def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
     """rollout.play_batch drops vmap's per-episode select of the state; it relies on a finished episode's
-    round keeping the state bit for bit. Both hold for teams that message (the population's chatter)."""
+    round keeping the state bit for bit. Both hold for a team with a message-sending population seat; the
+    heuristic team is covered by the golden digest, which run_batch now plays with play_batch."""
     import jax
 
     from jaxworld import dynamics
