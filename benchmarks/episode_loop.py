@@ -17,8 +17,9 @@ import statistics
 import time
 
 
-def programs(batch: int, agents: str):
-    """The two compiled loops for `batch` train episodes, with their inputs and compile times."""
+def compiled_loops(batch: int, agents: str):
+    """The two compiled loops for `batch` train episodes (one device), with their inputs and compile
+    times (the first compiled also pays the process's first trace: compare them with care)."""
     import jax
 
     from jaxworld import episodes, policies, rollout
@@ -41,12 +42,12 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
     import jax
     import numpy as np
 
-    compiled, specs, params, compile_s = programs(batch, agents)
+    compiled, specs, params, compile_s = compiled_loops(batch, agents)
     finals = {name: jax.block_until_ready(f(specs, params)) for name, f in compiled.items()}
     equal = all(np.array_equal(np.asarray(a), np.asarray(b))
                 for a, b in zip(jax.tree.leaves(finals["per_episode"]), jax.tree.leaves(finals["play_batch"])))
     if not equal:
-        raise SystemExit("the two loops' final states differ: the comparison would be meaningless")
+        raise RuntimeError("the two loops' final states differ: the comparison would be meaningless")
     seconds: dict[str, list[float]] = {name: [] for name in compiled}
     for r in range(repeats):
         order = list(compiled) if r % 2 == 0 else list(compiled)[::-1]
@@ -55,7 +56,7 @@ def measure(batch: int, agents: str, repeats: int) -> dict:
             jax.block_until_ready(compiled[name](specs, params))
             seconds[name].append(time.perf_counter() - t0)
     median = {name: statistics.median(v) for name, v in seconds.items()}
-    return {"agents": agents, "batch": batch, "devices": jax.device_count(), "bit_equal": equal,
+    return {"agents": agents, "batch": batch,
             "seconds": seconds, "median_s": median, "compile_s": compile_s,
             "speedup": median["per_episode"] / median["play_batch"]}
 
@@ -67,7 +68,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=4)
     ap.add_argument("--json", default="benchmarks/results/episode_loop.json")
     args = ap.parse_args()
-    rows = [measure(b, args.agents, args.repeats) for b in args.batch]
+    try:
+        rows = [measure(b, args.agents, args.repeats) for b in args.batch]
+    except RuntimeError as e:
+        raise SystemExit(str(e)) from None
     print("| agents | batch | per-episode loops (s, median) | one loop (s, median) | speedup | compile (s): per-episode, one |")
     print("|---|---|---|---|---|---|")
     for r in rows:

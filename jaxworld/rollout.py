@@ -45,9 +45,21 @@ def _world_jit(static_argnames: tuple[str, ...]):
     return wrap
 
 
-# Frames per decision round of run_episode. Under vmap a round lasts as long as its slowest episode, so a
-# bound keeps one long skill from holding the batch; results do not depend on it (BENCHMARKS.md, world throughput, on the round length).
+# Frames per decision round. Under vmap a round lasts as long as its slowest episode, so a bound keeps
+# one long skill from holding the batch; results do not depend on it (BENCHMARKS.md, world throughput, on the round length).
 ROUND_FRAMES = 32
+
+
+def decision_round(policy: Policy, params: T.Params):
+    """One decision round of an episode, `state -> state`: the deciding agents get the policy's action,
+    then the world advances until someone must decide again (at most ROUND_FRAMES frames). A finished
+    episode's round returns its state bit for bit (nobody decides; its frame loop stops at once)."""
+    key = jax.random.key(0)
+
+    def one_round(s: T.State) -> T.State:
+        return dynamics.step_until_decision(s, policy(key, s, params), params, ROUND_FRAMES)
+
+    return one_round
 
 
 def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
@@ -57,27 +69,16 @@ def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.Stat
     (the policy is a function of the state; agents that do not decide ignore it), but the policy runs
     once per round and quiet frames are jumped over (dynamics.step_until_decision).
     """
-    state = dynamics.reset(spec, params)
-    key = jax.random.key(0)
-
-    def body(s):
-        return dynamics.step_until_decision(s, policy(key, s, params), params, ROUND_FRAMES)
-
-    return jax.lax.while_loop(lambda s: ~s.done, body, state)
+    return jax.lax.while_loop(lambda s: ~s.done, decision_round(policy, params), dynamics.reset(spec, params))
 
 
 def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
     """Final states of a batch of episodes, bit for bit those of vmapping :func:`run_episode`, in one loop
-    over the batch. vmap of a while loop selects every episode's whole state at every round, to keep
-    the finished ones as they are; a finished episode's round already keeps it so (nobody decides and
-    its frame loop does not run), so this loop needs no select."""
-    key = jax.random.key(0)
-
-    def one_round(s):
-        return dynamics.step_until_decision(s, policy(key, s, params), params, ROUND_FRAMES)
-
+    of rounds over the batch. vmap of run_episode's while loop selects every episode's whole state after
+    each round, to keep the finished ones; a finished episode's round already keeps its state, so this
+    loop drops that select. (The frame loop inside a round, vmapped, still selects per episode.)"""
     state = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
-    return jax.lax.while_loop(lambda s: ~jnp.all(s.done), jax.vmap(one_round), state)
+    return jax.lax.while_loop(lambda s: ~jnp.all(s.done), jax.vmap(decision_round(policy, params)), state)
 
 
 @_world_jit(static_argnames=("agents", "split"))
@@ -96,7 +97,7 @@ def run_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], params: T.Params, s
 
 
 def _per_device(play, specs):
-    """`play(specs, params)` run by each local device on its share of the batch, in its own loops.
+    """`play(specs, params)` run by each local device on its share of the batch, in its own loop.
 
     Under plain jit a sharded batch's while loop is one loop for all devices: each iteration's
     condition is an all-reduce, so every device waits for the slowest lane anywhere. shard_map gives
@@ -114,7 +115,8 @@ def _per_device(play, specs):
 @_world_jit(static_argnames=("agents",))
 def sweep_batch(specs: T.EpisodeSpec, agents: tuple[str, ...], worlds: T.Params):
     """Metrics [W, B] of every episode of `specs` in every world of `worlds` (:func:`types.stack_params`),
-    in one program (vmap over the costs, then over the episodes)."""
+    in one program (vmap over the costs of one loop over the episodes; under that vmap the loop selects
+    each world's state after every round again)."""
     policy = team_policy(agents)
 
     def one_world(params):

@@ -87,30 +87,49 @@ def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
 
 @pytest.mark.parametrize("agents", [("oracle", "random"), "population"])
 def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
-    """rollout.play_batch drops vmap's per-episode select of the state; it relies on a finished episode's
-    round keeping the state bit for bit. Both hold for a team with a message-sending population seat; the
-    heuristic team is covered by the golden digest, which run_batch now plays with play_batch."""
+    """rollout.play_batch drops vmap's per-episode select after each round; it relies on a finished
+    episode's round keeping the state bit for bit. Both are checked on a batch whose episodes end in
+    different rounds (so finished ones do take rounds), for a team with a message-sending population
+    seat; the heuristic team is covered by the golden digest, which run_batch plays with play_batch."""
     import jax
+    import jax.numpy as jnp
 
     from jaxworld import dynamics
     from jaxworld.policies.population import Population
 
-    if agents == "population":
+    population = agents == "population"
+    if population:
         agents = (Population.of(chatter=0.5, wander=0.5, epsilon=0.5), "random")
     params = policies.with_oracle_seats(T.Params(max_frames=800), agents)
     policy = policies.team_policy(agents)
+    one_round = jax.vmap(rollout.decision_round(policy, params))
     specs = episodes.specs(tdw24[:6])
-    per_episode = jax.jit(jax.vmap(lambda sp: rollout.run_episode(sp, policy, params)))(specs)
-    one_loop = jax.jit(lambda sp: rollout.play_batch(sp, policy, params))(specs)
-    for name, x, y in zip(T.State._fields, per_episode, one_loop):
-        for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+
+    def assert_equal(x, y, what):
+        for name, a, b in zip(T.State._fields, x, y):
+            for u, v in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+                np.testing.assert_array_equal(np.asarray(u), np.asarray(v), err_msg=f"{what}: {name}")
+
+    @jax.jit
+    def programs(specs):
+        per_episode = jax.vmap(lambda sp: rollout.run_episode(sp, policy, params))(specs)
+        one_loop = rollout.play_batch(specs, policy, params)
+        # the rounds each episode needs: the batch's loop runs the longest, the others idle in it
+        start = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
+        _, rounds = jax.lax.while_loop(lambda c: ~jnp.all(c[0].done),
+                                       lambda c: (one_round(c[0]), c[1] + ~c[0].done), (start, jnp.zeros(6, int)))
+        # a finished episode whose agents would decide if it were live: the ~done guards are what hold it
+        ready = one_loop._replace(skill=jnp.zeros_like(one_loop.skill), busy=jnp.zeros_like(one_loop.busy))
+        return per_episode, one_loop, rounds, one_round(one_loop), ready, one_round(ready)
+
+    per_episode, one_loop, rounds, after_one_more, ready, ready_after = programs(specs)
+    assert np.ptp(np.asarray(rounds)) > 0, "the episodes end in the same round: nothing idles in the loop"
     assert np.asarray(one_loop.done).all()
-    again = jax.jit(jax.vmap(lambda s: dynamics.step_until_decision(s, policy(jax.random.key(0), s, params), params,
-                                                                    rollout.ROUND_FRAMES)))(one_loop)
-    for name, x, y in zip(T.State._fields, one_loop, again):
-        for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y)):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f"a finished round moved {name}")
+    if population:
+        assert np.asarray(one_loop.messages_sent).sum() > 0
+    assert_equal(per_episode, one_loop, "one loop against a loop per episode")
+    assert_equal(one_loop, after_one_more, "a finished round moved")
+    assert_equal(ready, ready_after, "a finished round with idle agents moved")
 
 
 # Golden trajectories: exact outcomes of fixed episodes. A change here is a change of the world or of

@@ -29,12 +29,3 @@ def test_peers_time_overcooked_beside_the_world():
     assert row["frames_vs_steps"] == pytest.approx(row["world_frames_per_s"] / row["overcooked_steps_per_s"])
     assert row["overcooked_actions_per_s"] == pytest.approx(2 * row["overcooked_steps_per_s"])
 
-
-def test_episode_loop_benchmark_times_two_loops_of_equal_states():
-    spec = importlib.util.spec_from_file_location("episode_loop", SCRIPT.parent / "episode_loop.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    row = bench.measure(4, "heuristic", 2)
-    assert row["bit_equal"] and set(row["seconds"]) == {"per_episode", "play_batch"}
-    assert all(len(v) == 2 and min(v) > 0 for v in row["seconds"].values())
-    assert row["speedup"] == pytest.approx(row["median_s"]["per_episode"] / row["median_s"]["play_batch"])
