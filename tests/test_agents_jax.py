@@ -104,6 +104,7 @@ def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
     policy = policies.team_policy(agents)
     one_round = jax.vmap(rollout.decision_round(policy, params))
     specs = episodes.specs(tdw24[:6])
+    n = len(tdw24[:6])
 
     def assert_equal(x, y, what):
         for name, a, b in zip(T.State._fields, x, y):
@@ -117,7 +118,7 @@ def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
         # the rounds each episode needs: the batch's loop runs the longest, the others idle in it
         start = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
         _, rounds = jax.lax.while_loop(lambda c: ~jnp.all(c[0].done),
-                                       lambda c: (one_round(c[0]), c[1] + ~c[0].done), (start, jnp.zeros(6, int)))
+                                       lambda c: (one_round(c[0]), c[1] + ~c[0].done), (start, jnp.zeros(n, int)))
         # a finished episode whose agents would decide if it were live: the ~done guards are what hold it
         ready = one_loop._replace(skill=jnp.zeros_like(one_loop.skill), busy=jnp.zeros_like(one_loop.busy))
         return per_episode, one_loop, rounds, one_round(one_loop), ready, one_round(ready)

@@ -28,4 +28,3 @@ def test_peers_time_overcooked_beside_the_world():
     assert row["world_frames_per_s"] > 0 and row["overcooked_steps_per_s"] > 0
     assert row["frames_vs_steps"] == pytest.approx(row["world_frames_per_s"] / row["overcooked_steps_per_s"])
     assert row["overcooked_actions_per_s"] == pytest.approx(2 * row["overcooked_steps_per_s"])
-
