@@ -15,7 +15,7 @@ backbone:
   max_examples: 8000
   law_share: 0.5
   dir: runs/llawco/cpu_study/backbone  # the study's own backbone
-  sft: {epochs: 3, batch_size: 16, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
+  sft: {epochs: 2, batch_size: 16, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
 tau: 0.6
 k: 5
 answers: texts
