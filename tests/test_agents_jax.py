@@ -103,8 +103,8 @@ def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
     params = policies.with_oracle_seats(T.Params(max_frames=800), agents)
     policy = policies.team_policy(agents)
     one_round = jax.vmap(rollout.decision_round(policy, params))
-    specs = episodes.specs(tdw24[:6])
-    n = len(tdw24[:6])
+    ids = tdw24[:6]
+    specs, n = episodes.specs(ids), len(ids)
 
     def assert_equal(x, y, what):
         for name, a, b in zip(T.State._fields, x, y):
