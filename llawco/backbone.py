@@ -130,10 +130,23 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
                            extra_texts=tuple(law_lines))
     rows = imitation_rows(traces, cfg["answers"], tuple(cfg["agents"]) if cfg["agents"] is not None else None,
                           prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws)
-    data = os.path.join(out, "imitation.jsonl")
+    data = imitation_data(out)
     stages._write_jsonl(data, rows)
     train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))
     return os.path.join(out, "model")
+
+
+def imitation_data(backbone_dir: str) -> str:
+    """The rows a backbone built in `backbone_dir` was cloned from."""
+    return os.path.join(backbone_dir, "imitation.jsonl")
+
+
+def replay_rows(backbone_dir: str, n: int, seed: int = 0) -> list[dict]:
+    """`n` of the backbone's imitation rows (all of them when it has fewer), drawn with `seed`."""
+    from llawco.sft import load_rows
+
+    rows = load_rows(imitation_data(backbone_dir))
+    return random.Random(seed).sample(rows, min(n, len(rows)))
 
 
 def evaluate(cfg: dict, model: str, out: str, backends=None) -> dict:

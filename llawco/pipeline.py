@@ -23,7 +23,7 @@ from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
 from llawco.laws import load_laws, save_laws
 from llawco.sections import PLANNERS, AblateConfig, RunSection
-from llawco.sft import SFTConfig, SFTSettings, learned_settings, served_base, train
+from llawco.sft import SFTConfig, SFTSettings, learned_settings, load_rows, served_base, train
 
 class AnalystConfig(pydantic.BaseModel):
     """Who writes reasons, laws, verdicts and thoughts: `rules`, or `llm` with a `backend`; the analyst's
@@ -31,6 +31,15 @@ class AnalystConfig(pydantic.BaseModel):
 
     model_config = pydantic.ConfigDict(extra="allow")
     kind: Literal["rules", "llm"] = "rules"
+
+
+class PipelineSFT(SFTSettings):
+    """The pipeline's `sft` section: how every variant is fine-tuned, and what is mixed into its data."""
+
+    # Rehearsal: this many rows of the backbone's own imitation data, drawn with `seed`, are mixed into
+    # each variant's SFT data (the same rows for every variant), so that a few hundred selected rows shift
+    # the backbone without it unlearning the rest. 0: the variant's rows alone.
+    replay: int = pydantic.Field(0, ge=0)
 
 
 class PipelineConfig(Section):
@@ -43,7 +52,7 @@ class PipelineConfig(Section):
     analyst: AnalystConfig = AnalystConfig()
     filter: bool = True
     reflect_agents: list[int] | None = None  # e.g. [0]: only these agents' steps become SFT data
-    sft: SFTSettings | None = None  # data and output are filled in
+    sft: PipelineSFT | None = None  # data and output are filled in
     eval: RunSection | None = None  # run with the law planner and the adapter
     prompt_dir: ConfigPath | None = None
     # A backbone trained here by behaviour cloning (llawco.backbone); when given, SFT starts from it and
@@ -82,6 +91,9 @@ class PipelineConfig(Section):
         if (self.laws_mode != "induced" or self.inference_laws == "manual") and not self.manual_laws:
             raise ValueError(f"laws_mode {self.laws_mode!r} / inference_laws {self.inference_laws!r} need "
                              f"manual_laws: a law file")
+        if self.sft is not None and self.sft.replay and self.backbone is None:
+            raise ValueError(f"sft.replay: {self.sft.replay} replays a backbone's imitation rows, and this "
+                             f"config has no backbone (give a backbone section, or sft.replay: 0)")
         return self
 
 
@@ -137,7 +149,16 @@ def backbone_model(cfg: dict) -> str | None:
 
 
 def _sft_settings(cfg: dict) -> dict:
-    return {**learned_settings(cfg["sft"]), "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
+    settings = {**learned_settings(cfg["sft"]), "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
+    if not settings.get("replay"):
+        settings.pop("replay", None)  # adapters trained before the option keep their keys
+    return settings
+
+
+def _sft_inputs(cfg: dict) -> list[str]:
+    """The files an adapter is trained from: the SFT data, and the backbone's rows it replays."""
+    p = paths(cfg)
+    return [p["sft_data"]] + ([backbone.imitation_data(p["backbone"])] if cfg["sft"].get("replay") else [])
 
 
 def sft_dir(cfg: dict) -> str:
@@ -146,8 +167,21 @@ def sft_dir(cfg: dict) -> str:
     p = paths(cfg)
     if not cfg.get("sft_cache"):
         return p["sft"]
-    key = stages.stage_key([p["sft_data"]], _sft_settings(cfg))[:16]
+    key = stages.stage_key(_sft_inputs(cfg), _sft_settings(cfg))[:16]
     return os.path.join(cfg["sft_cache"], key)
+
+
+def _training_data(cfg: dict) -> str:
+    """The file SFT trains on: the SFT data, or with `sft.replay` that data and the replayed backbone rows
+    (written beside it)."""
+    p = paths(cfg)
+    replay = cfg["sft"].get("replay", 0)
+    if not replay:
+        return p["sft_data"]
+    rows = load_rows(p["sft_data"]) + backbone.replay_rows(p["backbone"], replay, cfg["sft"].get("seed", 0))
+    mixed = p["sft_data"][: -len(".jsonl")] + ".replay.jsonl"
+    stages._write_jsonl(mixed, rows)
+    return mixed
 
 
 def _laws_for_training(cfg: dict, induced: list) -> list:
@@ -248,8 +282,9 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
             base = model or cfg["sft"].get("model")
             if not base:
                 raise ValueError("sft.model is missing (or give a backbone): the model to fine-tune")
-            sft_cfg = SFTConfig(**{**cfg["sft"], "model": base, "data": p["sft_data"], "output": tuned})
-            ran = stages.cached_stage(tuned, [p["sft_data"]], _sft_settings(cfg), lambda: train(sft_cfg))
+            settings = {k: v for k, v in cfg["sft"].items() if k != "replay"}
+            ran = stages.cached_stage(tuned, _sft_inputs(cfg), _sft_settings(cfg), lambda: train(SFTConfig(
+                **{**settings, "model": base, "data": _training_data(cfg), "output": tuned})))
             report["sft"] = "ran" if ran else "skipped"
     if "eval" in wanted and cfg["eval"]:
         results = evaluate(cfg, model, tuned, backends)

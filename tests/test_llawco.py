@@ -198,6 +198,43 @@ def test_whole_chain_on_a_tiny_config_and_resume(tmp_path, tiny_model):
     assert os.path.isdir(run_dir / "sft" / "adapter")
 
 
+def test_sft_replays_the_same_backbone_rows_for_every_variant(tmp_path, traces, tiny_model):
+    """`sft.replay` mixes a drawn set of the backbone's imitation rows into the SFT data: the same rows
+    whatever the variant's data, part of the adapter's key; `replay: 0` keeps the keys of before."""
+    import shutil
+
+    from llawco import backbone, pipeline, stages
+
+    bb = tmp_path / "bb"
+    shutil.copytree(tiny_model, bb / "model")
+    imitation = backbone.imitation_rows(traces, "texts", max_examples=30)
+    stages._write_jsonl(backbone.imitation_data(str(bb)), imitation)
+    base = {"traces": traces, "tau": 0.5, "k": 3, "analyst": {"kind": "rules", "max_breaks": 10},
+            "answers": "texts", "backbone": {"dir": str(bb)}, "sft_cache": str(tmp_path / "cache"),
+            "sft": {"lora": False, "max_steps": 1, "batch_size": 2, "max_length": 1024, "replay": 12}}
+    mixed = {}
+    for name, filt in (("full", True), ("no_filter", False)):
+        cfg = pipeline.validate_pipeline_config({**base, "run_dir": str(tmp_path / name), "filter": filt})
+        report = pipeline.run(cfg, ("analyze", "laws", "select", "reflect", "sft"))
+        assert report["sft"] == "ran"
+        own = stages.read_jsonl(str(tmp_path / name / "sft.jsonl"))
+        rows = stages.read_jsonl(str(tmp_path / name / "sft.replay.jsonl"))
+        assert rows[:len(own)] == own and len(rows) == len(own) + 12
+        mixed[name] = rows[len(own):]
+        assert all(r in imitation for r in mixed[name])
+    assert mixed["full"] == mixed["no_filter"]  # drawn with the SFT seed, not from the variant's data
+    cfg = pipeline.validate_pipeline_config({**base, "run_dir": str(tmp_path / "full")})
+    assert pipeline.run(cfg, ("sft",))["sft"] == "skipped"
+    plain = pipeline.validate_pipeline_config({**base, "run_dir": str(tmp_path / "full"),
+                                               "sft": {**base["sft"], "replay": 0}})
+    assert pipeline.sft_dir(plain) != pipeline.sft_dir(cfg)
+    assert "replay" not in pipeline._sft_settings(plain)  # adapters trained before the option keep their keys
+    with pytest.raises(ValueError, match="sft.replay: 12 replays a backbone's imitation rows"):
+        pipeline.validate_pipeline_config({**base, "backbone": None})
+    with pytest.raises(ValueError, match="sft.replay: Input should be greater than or equal to 0"):
+        pipeline.validate_pipeline_config({**base, "sft": {"replay": -1}})
+
+
 def test_law_frequency_and_intervention_study(tmp_path):
     from jaxworld import types as T
     from jaxworld.text.menu import Command, Option
