@@ -7,7 +7,7 @@
 #       sft.learning_rate=2e-3 sft.max_steps=120 sft.warmup_steps=12
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml    (the recipe the study uses: lr 1e-4, 240 steps)
 # Tried after the study (docs/cpu_study/README.md, "the SFT recipe is on a plateau"), with 'ablate.variants=[base,full]'
-# 'ablate.seeds=[]', each also with sft.seed=1:
+# 'ablate.seeds=[]' (the first three also with sft.seed=1):
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.max_steps=360 sft.warmup_steps=36
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.learning_rate=2e-4
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.prompt_loss_weight=0.5
