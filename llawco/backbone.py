@@ -27,7 +27,7 @@ from llawco.sections import RunSection
 from llawco.analysts import RULE_LAWS, STATE_FACTS, RulesAnalyst, relevant_law
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, laws_text, load_laws
-from llawco.sft import SFTConfig, SFTSettings, train
+from llawco.sft import SFTConfig, SFTSettings, load_rows, train
 from llawco.traces import load_records
 
 class ModelShape(Section):
@@ -143,8 +143,6 @@ def imitation_data(backbone_dir: str) -> str:
 
 def replay_rows(backbone_dir: str, n: int, seed: int = 0) -> list[dict]:
     """`n` of the backbone's imitation rows (all of them when it has fewer), drawn with `seed`."""
-    from llawco.sft import load_rows
-
     rows = load_rows(imitation_data(backbone_dir))
     return random.Random(seed).sample(rows, min(n, len(rows)))
 
