@@ -97,8 +97,56 @@ def test_greedy_choice_decodes_through_the_answers_prefix_tree(tiny_model):
         alive = [a for a in alive if (toks[a][len(done)] if len(done) < len(toks[a]) else greedy.tokenizer.eos_token_id) == pick]
         done.append(pick)
     assert out[0].text == alive[0]
-    with pytest.raises(ValueError, match="allowed_decoding must be score or greedy"):
+    with pytest.raises(ValueError, match="allowed_decoding must be one of score, greedy, sample, got 'beam'"):
         HFBackend(tiny_model, allowed_decoding="beam")
+
+
+def _tree_probabilities(backend, prompt, options):
+    """By hand: each answer's probability when every step is drawn from the softmax restricted to the
+    tokens that continue an answer still alive (what `allowed_decoding: sample` draws at temperature 1)."""
+    import torch
+
+    eos = backend.tokenizer.eos_token_id
+    toks = {a: backend.tokenizer(a, add_special_tokens=False)["input_ids"] for a in options}
+    at = lambda a, k: toks[a][k] if k < len(toks[a]) else eos  # noqa: E731
+    probs = {}
+    for a in options:
+        p, alive, done = 1.0, list(options), []
+        while len(alive) > 1:
+            with torch.no_grad():
+                logits = backend.model(input_ids=torch.tensor([prompt + done])).logits[0, -1]
+            nxt = sorted({at(b, len(done)) for b in alive})
+            restricted = torch.softmax(logits[torch.tensor(nxt)].double(), -1)
+            p *= float(restricted[nxt.index(at(a, len(done)))])
+            alive = [b for b in alive if at(b, len(done)) == at(a, len(done))]
+            done.append(at(a, len(done)))
+        probs[a] = p
+    return probs
+
+
+def test_sampled_choice_draws_from_the_models_distribution_over_the_answers(tiny_model):
+    """`allowed_decoding: sample`: answers drawn through the prefix tree follow the model's restricted
+    distribution (by hand, above), a seed gives the same answer in any batch, and temperature 0 is greedy."""
+    sample = HFBackend(tiny_model, batch_size=64, allowed_decoding="sample")
+    greedy = HFBackend(tiny_model, batch_size=64, allowed_decoding="greedy")
+    options = ("go to <Kitchen> (2000)", "go to <Office> (1000)", "explore current room <Bedroom> (3000)", "transport")
+    warm = Sampling(temperature=1.0, max_tokens=8)
+    reqs = [chat("state 0", warm, seed, options) for seed in range(400)]
+    out = [r.text for r in sample.generate(reqs)]
+    assert set(out) <= set(options) and len(set(out)) > 1
+    expected = _tree_probabilities(sample, sample._encode(sample.prompt_text(reqs[0])), options)
+    assert abs(sum(expected.values()) - 1) < 1e-9
+    for a in options:  # 400 draws: a share's standard error is at most 0.025
+        assert abs(out.count(a) / len(out) - expected[a]) < 0.1, (a, out.count(a), expected[a])
+    assert [sample.generate([r])[0].text for r in reqs[:5]] == out[:5]
+    cold = [chat(f"state {i}", GREEDY, i, options) for i in range(4)]
+    assert [r.text for r in sample.generate(cold)] == [r.text for r in greedy.generate(cold)]
+    # A thought before the answer: the answer is drawn from the same request's generator.
+    think = [Request.chat([{"role": "user", "content": "think, then act"}], warm, seed, options, "Action:")
+             for seed in range(8)]
+    together = [r.text for r in sample.generate(think)]
+    assert together == [sample.generate([r])[0].text for r in think]
+    assert all(t.rpartition("Action: ")[2] in options for t in together)
 
 
 def test_think_then_answer_among_allowed(hf):

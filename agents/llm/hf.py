@@ -7,7 +7,10 @@
 - `allowed` answers are scored by log-likelihood (sum over the answer's tokens) and the best is returned:
   no parse failure is possible. `allowed_decoding: greedy` instead decodes greedily through the prefix tree
   of the allowed answers (what vLLM's `choice` does): one short batched decode, stopping as soon as one
-  answer is left, and no bias towards short answers from an uncertain model.
+  answer is left, and no bias towards short answers from an uncertain model. `allowed_decoding: sample`
+  walks the same tree but draws each step from the request's temperature / top_p, restricted to the tokens
+  that continue an allowed answer (greedy at temperature 0): the model's own distribution over the menu,
+  which is what a policy cloned from a mixture of behaviours reproduces (greedy keeps only its mode).
 - Rows of a batch that share a long prompt prefix (a law planner's system prompt and laws) run it once
   and share its KV cache (`share_prefix`, on by default); the answers are those of the whole prompts.
 - Our decoding loops keep a static KV cache sized for the batch (`kv_cache: static`, the default): a
@@ -32,6 +35,8 @@ from agents.llm.base import BackendError, Request, Response
 
 # Below this many shared tokens a batch is run whole: the extra pass over the prefix saves too little.
 MIN_SHARED_PREFIX = 16
+# How allowed answers are decoded (see the module's docstring).
+ALLOWED_DECODINGS = ("score", "greedy", "sample")
 # Answers whose tokens are kept (a menu's options and fixed messages); the memo is emptied when full.
 ANSWER_MEMO = 4096
 
@@ -166,8 +171,9 @@ class HFBackend:
     def __init__(self, model: str, adapter: str | None = None, batch_size: int = 32, device: str = "cpu",
                  dtype: str = "float32", max_prompt_tokens: int = 4096, allowed_decoding: str = "score",
                  share_prefix: bool = True, kv_cache: str = "static"):
-        if allowed_decoding not in ("score", "greedy"):
-            raise ValueError(f"hf allowed_decoding must be score or greedy, got {allowed_decoding!r}")
+        if allowed_decoding not in ALLOWED_DECODINGS:
+            raise ValueError(f"hf allowed_decoding must be one of {', '.join(ALLOWED_DECODINGS)}, "
+                             f"got {allowed_decoding!r}")
         if kv_cache not in ("static", "dynamic"):
             raise ValueError(f"hf kv_cache must be static or dynamic, got {kv_cache!r}")
         self.allowed_decoding = allowed_decoding
@@ -230,7 +236,7 @@ class HFBackend:
         out: list[Response | None] = [None] * len(requests)
         prompts = {i: self._encode(self.prompt_text(r)) for i, r in enumerate(requests)}
         think = [i for i, r in enumerate(requests) if r.answer_after is not None]
-        one_pass = self.allowed_decoding == "greedy"  # thought and answer in one decoding loop
+        one_pass = self.allowed_decoding != "score"  # thought and answer in one decoding loop
         free = [i for i, r in enumerate(requests) if r.allowed is None or (r.answer_after is not None and not one_pass)]
         # Two passes (scored answers): free text up to the marker, then the answer is scored after it.
         two_pass = {i: dataclasses.replace(requests[i], sampling=dataclasses.replace(
@@ -252,10 +258,13 @@ class HFBackend:
                 contexts[i] = (lead, " ", self._encode(self.prompt_text(requests[i]) + lead))
             else:
                 contexts[i] = ("", "", prompts[i])
-        choose = self._choose_greedy if self.allowed_decoding == "greedy" else self._choose
-        for i, (choice, n_answer) in zip(scored, choose([contexts[i][2] for i in scored],
-                                                        [requests[i].allowed for i in scored],
-                                                        [contexts[i][1] for i in scored])):
+        if self.allowed_decoding == "score":
+            chosen = self._choose([contexts[i][2] for i in scored], [requests[i].allowed for i in scored],
+                                  [contexts[i][1] for i in scored])
+        else:
+            chosen = self._choose_in_tree([contexts[i][2] for i in scored], [requests[i] for i in scored],
+                                          [contexts[i][1] for i in scored])
+        for i, (choice, n_answer) in zip(scored, chosen):
             lead, space = contexts[i][0], contexts[i][1]
             thought_tokens = out[i].completion_tokens if i in two_pass else 0
             out[i] = Response(lead + space + choice, len(prompts[i]), thought_tokens + n_answer, "choice")
@@ -325,7 +334,8 @@ class HFBackend:
                         phase[row] = "choose"
                     continue
                 if phase[row] == "choose":
-                    best, alive[row] = self._tree_step(options[row], alive[row], depth[row], logits[row])
+                    best, alive[row] = self._tree_step(options[row], alive[row], depth[row], logits[row],
+                                                       self._answer_sampling(r), gens[row])
                     depth[row] += 1
                     feed.append(best)
                     continue
@@ -480,25 +490,40 @@ class HFBackend:
             out.append(list(ids))
         return out
 
-    def _tree_step(self, options: list[list[int]], alive: list[int], depth: int, logits) -> tuple[int, list[int]]:
-        """One greedy step through the prefix tree of the answers still `alive`: the best next token among
-        those that continue one of them (an answer that ends here competes through the end token; ties go
-        to the earlier answer), and the answers that agree with it."""
+    def _answer_sampling(self, r: Request):
+        """The sampling an allowed answer is drawn with: the request's under `allowed_decoding: sample`,
+        else None (greedy)."""
+        return r.sampling if self.allowed_decoding == "sample" and not r.sampling.greedy else None
+
+    def _tree_step(self, options: list[list[int]], alive: list[int], depth: int, logits, sampling=None,
+                   gen: torch.Generator | None = None) -> tuple[int, list[int]]:
+        """One step through the prefix tree of the answers still `alive`: among the next tokens that
+        continue one of them (an answer that ends here competes through the end token), the best (ties go
+        to the earlier answer), or one drawn with `sampling` from `gen`; and the answers that agree with it."""
         eos = self.tokenizer.eos_token_id
         nxt: dict[int, list[int]] = {}
         for j in alive:
             nxt.setdefault(options[j][depth] if depth < len(options[j]) else eos, []).append(j)
-        best = max(nxt, key=lambda t: (float(logits[t]), -min(nxt[t])))
+        if sampling is None or len(nxt) == 1:
+            best = max(nxt, key=lambda t: (float(logits[t]), -min(nxt[t])))
+        else:
+            tokens = sorted(nxt, key=lambda t: min(nxt[t]))  # in the answers' order, not the vocabulary's
+            restricted = logits[torch.tensor(tokens, device=logits.device)].float()
+            best = tokens[self._pick(restricted, sampling.temperature, sampling.top_p, gen)]
         return best, nxt[best]
 
     @torch.no_grad()
-    def _choose_greedy(self, prompts: list[list[int]], allowed: list[Sequence[str]],
-                       spaces: list[str]) -> list[tuple[str, int]]:
-        """Greedy decoding restricted to the prefix tree of each request's allowed answers."""
+    def _choose_in_tree(self, prompts: list[list[int]], requests: list[Request],
+                        spaces: list[str]) -> list[tuple[str, int]]:
+        """Decoding restricted to the prefix tree of each request's allowed answers: greedy, or drawn step
+        by step from the request's own seeded generator (`allowed_decoding: sample`)."""
+        allowed = [r.allowed for r in requests]
         results: list[tuple[str, int] | None] = [None] * len(prompts)
         order = sorted(range(len(prompts)), key=lambda q: len(prompts[q]))
         for lo in range(0, len(order), self.batch_size):
             chunk = order[lo: lo + self.batch_size]
+            samplings = [self._answer_sampling(requests[q]) for q in chunk]
+            gens = [_generator(requests[q].seed) if s is not None else None for q, s in zip(chunk, samplings)]
             options = [self._answer_tokens(allowed[q], spaces[q]) for q in chunk]
             alive = [list(range(len(o))) for o in options]  # answers still consistent with what was decoded
             depth = 0
@@ -511,7 +536,7 @@ class HFBackend:
                 next_tokens = []
                 for r in range(len(chunk)):
                     if len(alive[r]) > 1:
-                        best, alive[r] = self._tree_step(options[r], alive[r], depth, logits[r])
+                        best, alive[r] = self._tree_step(options[r], alive[r], depth, logits[r], samplings[r], gens[r])
                         next_tokens.append(best)
                     else:
                         next_tokens.append(self.tokenizer.pad_token_id)
