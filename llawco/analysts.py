@@ -200,14 +200,20 @@ class RulesAnalyst:
     how much more failed than successful episodes show it (`lift`).
     `max_breaks`: how many laws an aligned episode may break (a law is broken when its pattern counts).
     `thoughts`: `short` (`<law> | <state fact>`, learnable by a small model) or `full` (the law's text too).
+    `room_fact`: what the exploring laws' thoughts state: `left` (how many rooms are left to explore) or
+    `here` (whether the room the agent is in is fully seen; the exploring laws then also bear on leaving a
+    fully seen room, so their thought no longer announces an explore: the fact decides it).
     """
 
     agents: tuple[int, ...] | None = None
     rank: str = "count"
     max_breaks: int = 0
     thoughts: str = "short"
+    room_fact: str = "left"
 
     def __post_init__(self):
+        if self.room_fact not in ROOM_FACTS:
+            raise ValueError(f"analyst option room_fact must be one of {', '.join(ROOM_FACTS)}, got {self.room_fact!r}")
         if self.thoughts not in ("full", "short"):
             raise ValueError(f"analyst option thoughts must be full or short, got {self.thoughts!r}")
         if self.rank not in RANKS:
@@ -303,10 +309,10 @@ class RulesAnalyst:
                 thought: str = "") -> str:
         """A thought citing the law that bears on the action, `<law> | <state fact>`; a step that no law
         of the set bears on cites none (the stage then asks again, and drops the step)."""
-        law = relevant_law(action, laws)
+        law = relevant_law(action, laws, observation if self.room_fact == "here" else None)
         if law is None:
-            return f"No law bears on this | {state_fact(observation, None)}"
-        fact = state_fact(observation, pattern_of(law))
+            return f"No law bears on this | {state_fact(observation, None, self.room_fact)}"
+        fact = state_fact(observation, pattern_of(law), self.room_fact)
         if self.thoughts == "short":
             return f"{law.name} | {fact}"
         return f"{law.name}: {law.description} | {fact}"
@@ -333,11 +339,16 @@ _SKILL_PREFIXES = (("grasp_container", "go grasp container"), ("grasp_target", "
                    ("send_message", "send a message"), ("wait", "wait"))
 
 
-def relevant_law(action: str, laws: list[Law]) -> Law | None:
-    """The law of the set that bears on an action (by the action's skill, see _SKILL_PATTERNS), or None."""
+def relevant_law(action: str, laws: list[Law], observation: str | None = None) -> Law | None:
+    """The law of the set that bears on an action (by the action's skill, see _SKILL_PATTERNS), or None.
+    Given the `observation`, leaving a fully seen room is what the exploring laws bear on first (the
+    choice not to explore it again)."""
     skill = next((s for s, prefix in _SKILL_PREFIXES if action.startswith(prefix)), None)
     by_pattern = {pattern_of(l): l for l in laws}
-    for p in _SKILL_PATTERNS.get(skill, ()) + _ANY_ACTION:
+    first = ()
+    if skill == "go_to" and observation is not None and _here_status(observation) == "all":
+        first = _EXPLORING
+    for p in first + _SKILL_PATTERNS.get(skill, ()) + _ANY_ACTION:
         if p in by_pattern:
             return by_pattern[p]
     return None
@@ -346,7 +357,17 @@ def relevant_law(action: str, laws: list[Law]) -> Law | None:
 _FRAME = re.compile(r"frame (\d+)/(\d+)")
 _HOLD = re.compile(r"^hold: (.*)$", re.M)
 _ROOM_STATUS = re.compile(r"\) (all|part|none):")
+_HERE_STATUS = re.compile(r"^here: [^\n]*?\) (all|part|none):", re.M)
+_HERE_FACT = {"all": "this room fully seen", "part": "this room partly seen", "none": "this room unseen"}
 _OBJECT = re.compile(r"<[^<>\[\]]+>")
+_EXPLORING = ("re_explore", "redundant_explore")
+ROOM_FACTS = ("left", "here")
+
+
+def _here_status(observation: str) -> str | None:
+    """`all`, `part` or `none`: how much of the room the agent is in it has seen (the `here:` line)."""
+    m = _HERE_STATUS.search(observation)
+    return m.group(1) if m else None
 
 
 def _held(hand: str) -> tuple[int, bool]:
@@ -360,12 +381,13 @@ def _held(hand: str) -> tuple[int, bool]:
     return 1, False
 
 
-def state_fact(observation: str, pattern: str | None) -> str:
+def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -> str:
     """One short fact read from an observation (the `compact` rendering) that the law's pattern turns on:
     what the hands hold (what can start now depends on it), how many rooms are left to explore, or
     whether time is short (the last fifth of the budget, as the `left_in_hand` detector counts it). Facts
     are read or compared, never computed: a small model copies "holding 1 target" from the hands it is
-    shown, but a frame count to subtract came out as one memorised number for every state."""
+    shown, but a frame count to subtract came out as one memorised number for every state. With
+    `room_fact: here` the exploring laws state whether the room the agent is in is fully seen instead."""
     hold = _HOLD.search(observation)
     frame = _FRAME.search(observation)
     rooms_line = observation.split("rooms:", 1)[1].split("\n", 1)[0] if "rooms:" in observation else ""
@@ -376,6 +398,9 @@ def state_fact(observation: str, pattern: str | None) -> str:
         if not n and not container:
             return "hands empty"
         return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
+    here = _here_status(observation)
+    if room_fact == "here" and pattern in _EXPLORING and here:
+        return _HERE_FACT[here]
     if pattern in ("redundant_explore", "re_explore", "wander", "idle", "chatter") and statuses:
         left = sum(s != "all" for s in statuses)
         return f"{left} room{'s' if left != 1 else ''} left to explore"
@@ -390,6 +415,8 @@ def state_fact(observation: str, pattern: str | None) -> str:
 STATE_FACTS = (("hands empty", "time is short", "time enough")
                + tuple(f"holding {n} target{'s' if n != 1 else ''}{c}" for n in range(5) for c in ("", " in a container"))
                + tuple(f"{n} room{'s' if n != 1 else ''} left to explore" for n in range(13)))
+# The facts `room_fact: here` adds (kept apart: a tokenizer corpus that takes them moves every token id).
+HERE_FACTS = tuple(_HERE_FACT.values())
 
 
 def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:

@@ -138,6 +138,29 @@ def test_short_thoughts_cite_a_law_and_a_fact_from_the_observation():
     assert state_fact("nothing to read", "small_trips") == "no state fact"
 
 
+def test_room_fact_here_makes_the_exploring_thought_decide_between_exploring_and_leaving():
+    """`room_fact: here`: the exploring laws state whether the room the agent is in is fully seen, and
+    bear on leaving a fully seen room too, so the same law precedes an explore (room not fully seen) and a
+    go (room fully seen). With `left` every thought citing Remember Explored Rooms preceded an explore,
+    and the tuned model learned 'this law, then explore' and explored fully seen rooms again."""
+    laws = [Law("Remember Explored Rooms", "Do not explore a room you have already explored."),
+            Law("Go Where the Work Is", "Do not walk into rooms you have fully seen.")]
+    here = RulesAnalyst(room_fact="here")
+    seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
+    assert here.reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
+        "Remember Explored Rooms | this room partly seen"
+    assert here.reflect("", seen, "go to <Office> (5000)", laws) == "Remember Explored Rooms | this room fully seen"
+    assert here.reflect("", OBS, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
+    unseen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) none:")
+    assert state_fact(unseen, "re_explore", "here") == "this room unseen"
+    # The default keeps the committed study's thoughts.
+    assert RulesAnalyst().reflect("", seen, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
+    assert RulesAnalyst().reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
+        "Remember Explored Rooms | 2 rooms left to explore"
+    with pytest.raises(ValueError, match="analyst option room_fact must be one of left, here, got 'there'"):
+        RulesAnalyst(room_fact="there")
+
+
 def test_reflect_drops_and_counts_steps_that_fit_no_law(tmp_path):
     alice = [_d(0, 0, "grasp_container", 5), _d(0, 1, "transport", carrying=4)]
     for d in alice:
