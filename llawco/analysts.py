@@ -358,7 +358,9 @@ _FRAME = re.compile(r"frame (\d+)/(\d+)")
 _HOLD = re.compile(r"^hold: (.*)$", re.M)
 _ROOM_STATUS = re.compile(r"\) (all|part|none):")
 _HERE_STATUS = re.compile(r"^here: [^\n]*?\) (all|part|none):", re.M)
-_HERE_FACT = {"all": "this room fully seen", "part": "this room partly seen", "none": "this room unseen"}
+# The `here:` line's own word, so that the fact is a copy, not a rewording (docs/cpu_study/README.md
+# compares the two).
+_HERE_FACT = {"all": "here all", "part": "here part", "none": "here none"}
 _OBJECT = re.compile(r"<[^<>\[\]]+>")
 _EXPLORING = ("re_explore", "redundant_explore")
 ROOM_FACTS = ("left", "here")
@@ -415,8 +417,6 @@ def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -
 STATE_FACTS = (("hands empty", "time is short", "time enough")
                + tuple(f"holding {n} target{'s' if n != 1 else ''}{c}" for n in range(5) for c in ("", " in a container"))
                + tuple(f"{n} room{'s' if n != 1 else ''} left to explore" for n in range(13)))
-# The facts `room_fact: here` adds (kept apart: a tokenizer corpus that takes them moves every token id).
-HERE_FACTS = tuple(_HERE_FACT.values())
 
 
 def history_for(rec: EpisodeRecord, agent: int, upto: int) -> str:

@@ -148,11 +148,11 @@ def test_room_fact_here_makes_the_exploring_thought_decide_between_exploring_and
     here = RulesAnalyst(room_fact="here")
     seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
     assert here.reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
-        "Remember Explored Rooms | this room partly seen"
-    assert here.reflect("", seen, "go to <Office> (5000)", laws) == "Remember Explored Rooms | this room fully seen"
+        "Remember Explored Rooms | here part"
+    assert here.reflect("", seen, "go to <Office> (5000)", laws) == "Remember Explored Rooms | here all"
     assert here.reflect("", OBS, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
     unseen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) none:")
-    assert state_fact(unseen, "re_explore", "here") == "this room unseen"
+    assert state_fact(unseen, "re_explore", "here") == "here none"
     # The default keeps the committed study's thoughts.
     assert RulesAnalyst().reflect("", seen, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
     assert RulesAnalyst().reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
