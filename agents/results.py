@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
 import subprocess
 from importlib import metadata
 
@@ -40,8 +41,11 @@ def git_revision() -> str | None:
 
 
 def package_versions() -> dict[str, str]:
+    """The versions of the packages a result's numbers depend on (the tokenizer trainer and the trainer's
+    helpers included: a model trained here depends on them too)."""
     out = {}
-    for name in ("jaxworld", "jax", "jaxlib", "numpy", "torch", "transformers", "peft", "openai", "gymnasium"):
+    for name in ("jaxworld", "jax", "jaxlib", "numpy", "torch", "transformers", "tokenizers", "peft", "accelerate",
+                 "safetensors", "openai", "gymnasium"):
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -49,6 +53,24 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def machine() -> dict[str, str | int]:
+    """The CPU a result was made on: training is deterministic on one machine, and the same code and
+    packages on another CPU (other vector units, other float kernels) trained a different model."""
+    out: dict[str, str | int] = {"arch": platform.machine(), "cpus": os.cpu_count() or 0}
+    try:
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
+    except OSError:
+        return out
+    for line in info.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "model name":
+            out["cpu"] = value.strip()
+        elif key.strip() == "flags":
+            out["vector"] = " ".join(f for f in value.split() if f in ("avx2", "avx512f", "avx512_bf16", "amx_tile"))
+        if "cpu" in out and "vector" in out:
+            break
+    return out
 
 
 def write_results(cfg: dict, digest: str, team: list[str], world_version: int, ids: list[str],
@@ -69,7 +91,7 @@ def write_results(cfg: dict, digest: str, team: list[str], world_version: int, i
     label = "+".join(team)
     results = {
         "config": cfg, "config_hash": digest, "git_revision": git_revision(),
-        "packages": package_versions(), "world_version": world_version,
+        "packages": package_versions(), "machine": machine(), "world_version": world_version,
         "asked": len(ids), "scored": len(scored), "unscored": unscored,
         "statuses": {s: sum(r.status == s for r in rows) for s in STATUSES},
         "summary": summary,

@@ -33,7 +33,7 @@ from jaxworld.trace import UNSCORED
 from llawco import pipeline
 from llawco import studies as S
 from agents.planners import LLMPlanner
-from agents.results import git_revision
+from agents.results import git_revision, machine, package_versions
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
 from llawco.traces import load_records
@@ -345,6 +345,7 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
         extra["seeds"] = {"runs": seeded, "means": means, "mean": float(np.mean(means)),
                           "std": float(np.std(means, ddof=1))}
     results = {"name": cfg["name"], "git_revision": git_revision(), "config_hash": config_hash(cfg),
+               "packages": package_versions(), "machine": machine(),
                "variants": {k: {"label": labels[k], "run_dir": configs[k][1]["run_dir"],
                                                      "eval": pipeline.paths(configs[k][1])["eval"],
                                                      "seconds": timing[k], "asked": asked[k],

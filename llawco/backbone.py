@@ -24,7 +24,7 @@ from agents.planners import LLMPlanner
 from jaxworld.config import Section
 from llawco import stages
 from llawco.sections import RunSection
-from llawco.analysts import RULE_LAWS, STATE_FACTS, RulesAnalyst, relevant_law
+from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, RulesAnalyst, relevant_law
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, laws_text, load_laws
 from llawco.sft import SFTConfig, SFTSettings, load_rows, train
@@ -55,6 +55,9 @@ class BackboneConfig(Section):
     # answer `Thought: <law> | <fact>` then the action): every row's prompt, SFT and evaluation share then
     # starts from a model that reads law prompts and writes the thought. The rest are ReAct rows.
     law_share: float = pydantic.Field(0.5, ge=0.0, le=1.0)
+    # The law-format rows' thoughts follow this rule of the rules analyst (its `room_fact`): give the
+    # study's analyst option here too, so that the backbone writes the thoughts SFT will teach.
+    room_fact: Literal[ROOM_FACTS] = "left"
     seed: int = 0
     model: ModelShape = ModelShape()
     sft: SFTSettings = SFTSettings(**_BACKBONE_SFT)
@@ -77,15 +80,16 @@ def law_pool(manual_laws: str | None = None) -> list[Law]:
 
 def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] | None = None,
                    prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0,
-                   law_share: float = 0.0, laws: list[Law] | None = None) -> list[dict]:
+                   law_share: float = 0.0, laws: list[Law] | None = None, room_fact: str = "left") -> list[dict]:
     """SFT rows (system, user, assistant) from every traced decision with a prompt whose action is on its
     menu: the ReAct prompt and the option chosen; or, for a drawn share `law_share` of the decisions, the
     law planner's prompt with a drawn subset of `laws` and the answer `Thought: <law> | <fact>` then the
-    option (when a law of the subset bears on the action). At most `max_examples`, drawn with `seed`."""
+    option (when a law of the subset bears on the action; the rules analyst's thought with `room_fact`).
+    At most `max_examples`, drawn with `seed`."""
     react = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
     system = react.system()
     rng = random.Random(seed)
-    thinker = RulesAnalyst()
+    thinker = RulesAnalyst(room_fact=room_fact)
     law_planner = LLawCoPlanner(law_set=laws, answers=answers, prompt_dir=prompt_dir) if laws else None
     rows = []
     for rec in load_records(traces):
@@ -98,7 +102,7 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
             user, content = react.user_prompt(d.prompt, d.agent), answer
             if laws and rng.random() < law_share:
                 # The law that bears on the action, among up to four others, in a drawn order.
-                law = relevant_law(d.choice.text, laws)
+                law = relevant_law(d.choice.text, laws, d.prompt if room_fact == "here" else None)
                 others = [l for l in laws if l is not law]
                 subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
                 if law is not None:
@@ -129,7 +133,7 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
                            vocab_size=m["vocab_size"], hidden=m["hidden"], layers=m["layers"], seed=cfg["seed"],
                            extra_texts=tuple(law_lines))
     rows = imitation_rows(traces, cfg["answers"], tuple(cfg["agents"]) if cfg["agents"] is not None else None,
-                          prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws)
+                          prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws, cfg["room_fact"])
     data = imitation_data(out)
     stages._write_jsonl(data, rows)
     train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))

@@ -80,7 +80,8 @@ def test_every_planner_end_to_end_with_scripted_backend(tmp_path, planner):
         assert said
     assert all(e["transport_rate"] == e["delivered"] / 10 for e in results["episodes"])  # exact, not float32
     results_json = json.loads((tmp_path / planner / "results.json").read_text())
-    assert results_json["config_hash"] and results_json["packages"]["jax"]
+    assert results_json["config_hash"] and results_json["packages"]["jax"] and results_json["packages"]["tokenizers"]
+    assert results_json["machine"]["arch"] and results_json["machine"]["cpus"] >= 1
     assert (tmp_path / planner / "results.md").read_text().startswith(f"# {planner}")
 
 

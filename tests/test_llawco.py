@@ -1,5 +1,6 @@
 """The law pipeline: law files, tolerant law parsing, stages with scripted analysts, SFT, the whole chain."""
 
+import collections
 import json
 import os
 import warnings
@@ -313,6 +314,7 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     backends = {"m": ScriptedBackend(_law_following_model)}
     run(cfg, backends=backends)
     results = ablate.run(cfg, backends=backends, progress=False)
+    assert results["packages"]["torch"] and results["machine"]["arch"]  # what the numbers depend on
     v = results["variants"]
     assert list(v) == ["full", "no_sft", "no_laws", "manual_laws", "manual_laws_inf", "mixed_laws", "k3", "k5", "seed1",
                        "planner_react", "planner_roco", "planner_coela", "planner_commpartnr"]
@@ -402,6 +404,35 @@ def test_imitation_rows_answer_with_an_option_of_their_menu(traces):
     letters = imitation_rows(traces, "letters", max_examples=10, seed=3)
     assert len(letters) == 10 and all(r["messages"][2]["content"].isalpha() for r in letters)
     assert letters == imitation_rows(traces, "letters", max_examples=10, seed=3)
+
+
+def test_backbone_law_rows_follow_the_room_fact_rule(traces):
+    """`backbone.room_fact: here`: the law-format rows cite the exploring law before explores and before
+    leaving a fully seen room, with the `here:` line's word as the fact (the thoughts SFT then teaches)."""
+    import re
+
+    from llawco.analysts import RULE_LAWS
+    from llawco.backbone import BackboneConfig, imitation_rows
+    from llawco.laws import Law
+
+    laws = [Law(*RULE_LAWS[p]) for p in ("re_explore", "wander", "no_container", "invalid")]
+    here = imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here")
+    left = imitation_rows(traces, "texts", law_share=1.0, laws=laws)
+    cited = collections.Counter()
+    for r in here:
+        user, answer = r["messages"][1]["content"], r["messages"][2]["content"]
+        if not answer.startswith("Thought: Remember Explored Rooms"):
+            continue
+        status = re.search(r"^here: [^\n]*?\) (all|part|none):", user, re.M).group(1)
+        thought, action = answer.split("\nAction: ")
+        assert thought.endswith(f"| here {status}")
+        cited[(status == "all", action.split(" ")[0])] += 1
+    assert cited[(False, "explore")] and cited[(True, "go")], cited
+    assert all(not a.split("\nAction: ")[1].startswith("go") for a in
+               (r["messages"][2]["content"] for r in left) if a.startswith("Thought: Remember Explored Rooms"))
+    assert BackboneConfig().room_fact == "left"
+    with pytest.raises(ValueError, match="room_fact"):
+        BackboneConfig.model_validate({"room_fact": "there"})
 
 
 def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
