@@ -390,6 +390,8 @@ def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -
     are read or compared, never computed: a small model copies "holding 1 target" from the hands it is
     shown, but a frame count to subtract came out as one memorised number for every state. With
     `room_fact: here` the exploring laws state whether the room the agent is in is fully seen instead."""
+    if room_fact not in ROOM_FACTS:
+        raise ValueError(f"room_fact must be one of {', '.join(ROOM_FACTS)}, got {room_fact!r}")
     hold = _HOLD.search(observation)
     frame = _FRAME.search(observation)
     rooms_line = observation.split("rooms:", 1)[1].split("\n", 1)[0] if "rooms:" in observation else ""

@@ -159,6 +159,8 @@ def test_room_fact_here_makes_the_exploring_thought_decide_between_exploring_and
         "Remember Explored Rooms | 2 rooms left to explore"
     with pytest.raises(ValueError, match="analyst option room_fact must be one of left, here, got 'there'"):
         RulesAnalyst(room_fact="there")
+    with pytest.raises(ValueError, match="room_fact must be one of left, here, got 'there'"):
+        state_fact(OBS, "re_explore", "there")
 
 
 def test_reflect_drops_and_counts_steps_that_fit_no_law(tmp_path):
