@@ -305,11 +305,15 @@ class RulesAnalyst:
             return True, f"Breaks {names}, within the {self.max_breaks} allowed."
         return False, f"Breaks {names}."
 
+    def law_for(self, action: str, observation: str, laws: list[Law]) -> Law | None:
+        """The law of the set that bears on the action taken in this observation, under `room_fact`."""
+        return relevant_law(action, laws, observation if self.room_fact == "here" else None)
+
     def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0,
                 thought: str = "") -> str:
         """A thought citing the law that bears on the action, `<law> | <state fact>`; a step that no law
         of the set bears on cites none (the stage then asks again, and drops the step)."""
-        law = relevant_law(action, laws, observation if self.room_fact == "here" else None)
+        law = self.law_for(action, observation, laws)
         if law is None:
             return f"No law bears on this | {state_fact(observation, None, self.room_fact)}"
         fact = state_fact(observation, pattern_of(law), self.room_fact)

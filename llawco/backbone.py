@@ -24,7 +24,7 @@ from agents.planners import LLMPlanner
 from jaxworld.config import Section
 from llawco import stages
 from llawco.sections import RunSection
-from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, RulesAnalyst, relevant_law
+from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, RulesAnalyst
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, laws_text, load_laws
 from llawco.sft import SFTConfig, SFTSettings, load_rows, train
@@ -102,7 +102,7 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
             user, content = react.user_prompt(d.prompt, d.agent), answer
             if laws and rng.random() < law_share:
                 # The law that bears on the action, among up to four others, in a drawn order.
-                law = relevant_law(d.choice.text, laws, d.prompt if room_fact == "here" else None)
+                law = thinker.law_for(d.choice.text, d.prompt, laws)
                 others = [l for l in laws if l is not law]
                 subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
                 if law is not None:
