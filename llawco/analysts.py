@@ -406,8 +406,8 @@ def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -
         if not n and not container:
             return "hands empty"
         return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
-    here = _here_status(observation)
-    if room_fact == "here" and pattern in _EXPLORING and here:
+    here = _here_status(observation) if room_fact == "here" and pattern in _EXPLORING else None
+    if here:
         return _HERE_FACT[here]
     if pattern in ("redundant_explore", "re_explore", "wander", "idle", "chatter") and statuses:
         left = sum(s != "all" for s in statuses)
