@@ -73,6 +73,13 @@ def machine() -> dict[str, str | int]:
     return out
 
 
+def describe_machine(m: dict) -> str:
+    """One line naming a machine as `machine()` records it: the line a committed table carries so that a
+    check can tell the table made on this kind of CPU from those made on others."""
+    vector = m.get("vector") or "no wide vectors"
+    return f"{m.get('cpu', 'unknown CPU')} ({m.get('arch', '?')}; {vector}), {m.get('cpus', '?')} CPUs"
+
+
 def write_results(cfg: dict, digest: str, team: list[str], world_version: int, ids: list[str],
                   records: dict[str, EpisodeRecord]) -> dict:
     """results.json and results.md of the episodes `ids` found in `records`; returns the results with the

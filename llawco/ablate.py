@@ -33,7 +33,7 @@ from jaxworld.trace import UNSCORED
 from llawco import pipeline
 from llawco import studies as S
 from agents.planners import LLMPlanner
-from agents.results import git_revision, machine, package_versions
+from agents.results import describe_machine, git_revision, machine, package_versions
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
 from llawco.traces import load_records
@@ -353,9 +353,14 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
                "plots": pngs, "studies": extra}
     write_text_atomic(os.path.join(spec["output"], "ablations.json"), json.dumps(results, indent=1, default=str))
     write_text_atomic(os.path.join(spec["output"], "ablations.md"),
-                      report_markdown(cfg["name"], table, extra, results["git_revision"], results["config_hash"]))
+                      report_markdown(cfg["name"], table, extra, results["git_revision"], results["config_hash"],
+                                      results["machine"]))
     results["table"] = table
     return results
+
+
+# The line naming the CPU a table was made on: training is deterministic on one kind of CPU only.
+MADE_ON = "Made on: "
 
 
 def config_hash(cfg: dict) -> str:
@@ -378,10 +383,12 @@ def config_hash(cfg: dict) -> str:
 
 
 def report_markdown(name: str, table: str, extra: dict, revision: str | None = None,
-                    cfg_hash: str | None = None) -> str:
+                    cfg_hash: str | None = None, made_on: dict | None = None) -> str:
     parts = [f"# Ablations: {name}\n"]
     if revision or cfg_hash:
         parts += [f"Made by git revision `{revision}`, config hash `{cfg_hash}`.\n"]
+    if made_on:
+        parts += [f"{MADE_ON}{describe_machine(made_on)}.\n"]
     parts += [table, ""]
     if "law_sets" in extra:
         parts += ["## Law stability across induction seeds\n", extra["law_sets"], "",

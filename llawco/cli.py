@@ -79,19 +79,40 @@ def table_of(markdown: str) -> list[str]:
     return lines[start:end]
 
 
-def _check_table(table: str, committed: str) -> int:
-    """0 when the ablation table equals the first table of the committed file, else 1 with the lines that
-    differ (a committed result gone stale)."""
+def made_on(markdown: str) -> str | None:
+    """The CPU a committed table names in its "Made on:" line (None for a table made before tables named it)."""
+    from llawco.ablate import MADE_ON
+
+    line = next((line for line in markdown.splitlines() if line.startswith(MADE_ON)), None)
+    return line[len(MADE_ON):].rstrip(".") if line else None
+
+
+def _check_table(table: str, committed: list[str]) -> int:
+    """0 when the ablation table equals the first table of one of the committed files, else 1 with the lines
+    that differ from the table made on this kind of CPU (the first file when none was): a committed result
+    gone stale. Several files because training is deterministic on one kind of CPU, not across them."""
     import difflib
 
-    with open(committed, encoding="utf-8") as f:
-        want = table_of(f.read())
+    from agents.results import describe_machine, machine
+
+    here = describe_machine(machine())
+    texts = {}
+    for path in committed:
+        with open(path, encoding="utf-8") as f:
+            texts[path] = f.read()
     got = table_of(table)
-    if got == want:
-        print(f"llawco ablate --check: the table equals {committed}")
-        return 0
-    print(f"llawco ablate --check: the table differs from {committed}:", file=sys.stderr)
-    sys.stderr.writelines(line + "\n" for line in difflib.unified_diff(want, got, committed, "this run", lineterm=""))
+    for path, text in texts.items():
+        if table_of(text) == got:
+            print(f"llawco ablate --check: the table equals {path} (made on {made_on(text) or 'an unrecorded CPU'})")
+            return 0
+    nearest = next((p for p, text in texts.items() if made_on(text) == here), committed[0])
+    print(f"llawco ablate --check: the table differs from {nearest}:", file=sys.stderr)
+    sys.stderr.writelines(line + "\n" for line in difflib.unified_diff(table_of(texts[nearest]), got, nearest,
+                                                                        "this run", lineterm=""))
+    made = "; ".join(f"{p}: {made_on(t) or 'an unrecorded CPU'}" for p, t in texts.items())
+    print(f"llawco ablate --check: this run was made on {here}; the committed tables on {made}. "
+          f"Another kind of CPU trains another model: where none was made on this one, add this run's "
+          f"ablations.md beside them and pass it with a further --check", file=sys.stderr)
     return 1
 
 
@@ -110,8 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("command", choices=tuple(COMMANDS), help="what to run (see below)")
     p.add_argument("--config", required=True, help="a pipeline config (configs/llawco/*.yaml)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted config overrides, e.g. k=3")
-    p.add_argument("--check", default=None, metavar="FILE",
-                   help="ablate: exit 1 unless the table equals the first table of FILE (a committed result)")
+    p.add_argument("--check", action="append", default=None, metavar="FILE",
+                   help="ablate: exit 1 unless the table equals the first table of FILE (a committed result); "
+                   "repeat it for tables made on other kinds of CPU (any one equal passes)")
     p.add_argument("--split", default=None, help="ceiling: episodes of this split instead of the eval config's "
                    "(tune a study on train episodes, never on its test episodes)")
     p.add_argument("--episodes", type=int, default=None, help="ceiling: how many episodes")

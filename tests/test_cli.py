@@ -143,3 +143,37 @@ def test_economy_grid_sweeps_costs_and_refuses_bad_grids(tmp_path, capsys):
     assert "--grid 'move_frames=fast': expected FIELD=INT,INT" in capsys.readouterr().err
     assert cli.main(["economy", "--episodes", "2", "--grid", "num_agents=2,3"]) == 2
     assert "'num_agents' is not a cost; allowed: max_frames" in capsys.readouterr().err
+
+
+def test_ablate_check_passes_on_any_committed_cpus_table_and_diffs_against_this_cpus(
+        tmp_path, monkeypatch, capsys):
+    """Training is deterministic on one kind of CPU only: CI moved to another CPU and the one committed quick
+    table failed there. `--check` takes a table per kind of CPU; a failure diffs against this CPU's."""
+    import agents.results
+    import llawco.ablate
+    import llawco.pipeline
+    from llawco.ablate import report_markdown
+    from llawco.cli import main, made_on
+
+    here = {"arch": "x86_64", "cpus": 2, "cpu": "CPU A", "vector": "avx2 avx512f"}
+    there = {"arch": "x86_64", "cpus": 2, "cpu": "CPU B", "vector": "avx2"}
+    monkeypatch.setattr(agents.results, "machine", lambda: here)
+    row = "| Variant | n |\n|---|---|\n| Full | {} |"
+    a, b, old = tmp_path / "a.md", tmp_path / "b.md", tmp_path / "old.md"
+    a.write_text(report_markdown("q", row.format(1), {}, "rev", "hash", here))
+    b.write_text(report_markdown("q", row.format(2), {}, "rev", "hash", there))
+    old.write_text(report_markdown("q", row.format(3), {}, "rev", "hash"))
+    assert made_on(a.read_text()) == "CPU A (x86_64; avx2 avx512f), 2 CPUs"
+    assert made_on(old.read_text()) is None
+    monkeypatch.setattr(llawco.pipeline, "run", lambda cfg, stages=None: {})
+    checks = ["--check", str(b), "--check", str(a), "--check", str(old)]
+    for n, path, cpu in ((1, a, "CPU A"), (2, b, "CPU B"), (3, old, "an unrecorded CPU")):
+        monkeypatch.setattr(llawco.ablate, "run", lambda cfg, n=n: {"table": row.format(n)})
+        assert main(["ablate", "--config", CPU_DEMO, *checks]) == 0
+        assert f"equals {path} (made on {cpu}" in capsys.readouterr().out
+    monkeypatch.setattr(llawco.ablate, "run", lambda cfg: {"table": row.format(4)})
+    assert main(["ablate", "--config", CPU_DEMO, *checks]) == 1
+    err = capsys.readouterr().err
+    assert f"the table differs from {a}" in err  # this CPU's table, though b came first
+    assert "-| Full | 1 |" in err and "+| Full | 4 |" in err
+    assert "this run was made on CPU A (x86_64; avx2 avx512f), 2 CPUs" in err and f"{old}: an unrecorded CPU" in err
