@@ -1,8 +1,8 @@
 # The law study's smoke run (under 15 minutes on 2 CPU cores): the same chain and settings as
 # cpu_study.yaml on fewer episodes, a smaller backbone budget and four rows. `.ci/run` reruns it and
-# compares its table with the committed docs/cpu_study/quick/ablations.md exactly (training is
-# deterministic on one machine; another CPU trains another model, docs/cpu_study/README.md), so that a
-# committed result cannot go stale silently.
+# compares its table exactly with the committed docs/cpu_study/quick/ablations*.md, one per kind of CPU
+# (training is deterministic on one kind of CPU; another trains another model, docs/cpu_study/README.md),
+# so that a committed result cannot go stale silently.
 #   llawco ablate --config configs/llawco/cpu_study_quick.yaml
 name: cpu_study_quick
 run_dir: runs/llawco/cpu_study_quick
