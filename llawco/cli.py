@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -50,6 +51,9 @@ def _run(args) -> int:
         return 0
     if args.command == "ablate":
         check_outputs(cfg)  # a bad ablate section or output path fails before hours of work
+        for path in args.check or ():
+            if not os.path.isfile(path):
+                raise ValueError(f"--check: {path} is not a file (give a committed ablations.md)")
         _timed("full chain", lambda: run(cfg))  # cached: skipped when done
         results = _timed("ablations", lambda: ablate(cfg))
         print(results["table"])

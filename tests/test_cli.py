@@ -177,3 +177,8 @@ def test_ablate_check_passes_on_any_committed_cpus_table_and_diffs_against_this_
     assert f"the table differs from {a}" in err  # this CPU's table, though b came first
     assert "-| Full | 1 |" in err and "+| Full | 4 |" in err
     assert "this run was made on CPU A (x86_64; avx2 avx512f), 2 CPUs" in err and f"{old}: an unrecorded CPU" in err
+    ran = []
+    monkeypatch.setattr(llawco.pipeline, "run", lambda cfg, stages=None: ran.append(1) or {})
+    assert main(["ablate", "--config", CPU_DEMO, "--check", str(tmp_path / "gone.md")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: --check: {tmp_path / 'gone.md'} is not a file (give a committed ablations.md)"
+    assert not ran  # refused before any work
