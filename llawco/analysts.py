@@ -316,10 +316,15 @@ class RulesAnalyst:
         law = self.law_for(action, observation, laws)
         if law is None:
             return f"No law bears on this | {state_fact(observation, None, self.room_fact)}"
-        fact = state_fact(observation, pattern_of(law), self.room_fact)
-        if self.thoughts == "short":
-            return f"{law.name} | {fact}"
-        return f"{law.name}: {law.description} | {fact}"
+        return cite(law, observation, self.room_fact, self.thoughts)
+
+
+def cite(law: Law, observation: str, room_fact: str = "left", thoughts: str = "short") -> str:
+    """The thought citing `law` in a state: `<law> | <the fact the observation shows for it>` (`short`), or
+    with the law's text too (`full`). Reflection writes it for the law that bears on the action; the law
+    planner's `thought_decoding: observed` offers it for every law of its prompt."""
+    fact = state_fact(observation, pattern_of(law), room_fact)
+    return f"{law.name} | {fact}" if thoughts == "short" else f"{law.name}: {law.description} | {fact}"
 
 
 def pattern_of(law: Law) -> str | None:

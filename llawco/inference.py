@@ -1,6 +1,14 @@
 """Law-guided inference: the law set in the prompt; one generation writes a law-citing thought, then
 the action (`Thought: ... Action: <letter>`).
 
+With `thought_decoding: observed` the thought is not written freely: the model chooses it among the
+prompt's laws, each with the fact the observation shows for it (the rules analyst's `<law> | <fact>`, as
+reflection wrote the training thoughts), and the action with it, all through one prefix tree of
+`Thought: <law> | <fact>` / `Action: <option>` answers. A small model learns which law and action go
+together but does not copy a fact from a long prompt: free, it wrote "here part" in rooms its prompt
+showed fully seen, and explored them again (docs/cpu_study/README.md, tenth session). Constrained
+decoding of the thought, as of the action, keeps the cited fact true; the choice stays the model's.
+
 With `examples` (a file of SFT rows) the prompt also shows the most similar training step and its answer
 (the paper's w/o SFT + RAG variant, after PARTNR's ReAct-RAG): similarity is the Jaccard overlap of the
 observations' word sets, ties broken by file order, so retrieval is deterministic.
@@ -14,7 +22,10 @@ import re
 
 from agents.llm.base import Request, Sampling
 from agents.planners import Decision, LLMPlanner, load_template, register_planner
+from llawco.analysts import ROOM_FACTS, cite
 from llawco.laws import Law, laws_text, load_laws
+
+THOUGHT_DECODINGS = ("free", "observed")
 
 
 @dataclasses.dataclass
@@ -27,9 +38,26 @@ class LLawCoPlanner(LLMPlanner):
     example_template: str = "llawco_example"
     max_example_chars: int = 1500
     sampling: Sampling = Sampling(max_tokens=256)  # CoELA's chain-of-thought budget
+    # `free`: the model writes the thought; `observed`: it chooses one of the prompt's laws, with the fact
+    # the observation shows (`room_fact` and `thoughts` as the rules analyst's options), among allowed
+    # answers (needs `constrained`).
+    thought_decoding: str = "free"
+    room_fact: str = "left"
+    thoughts: str = "short"
 
     def __post_init__(self):
         super().__post_init__()
+        if self.thought_decoding not in THOUGHT_DECODINGS:
+            raise ValueError(f"planner llawco option thought_decoding must be one of {', '.join(THOUGHT_DECODINGS)}, "
+                             f"got {self.thought_decoding!r}")
+        if self.thought_decoding == "observed" and not self.constrained:
+            raise ValueError("planner llawco option thought_decoding: observed chooses the thought among allowed "
+                             "answers and needs constrained: true")
+        if self.room_fact not in ROOM_FACTS:
+            raise ValueError(f"planner llawco option room_fact must be one of {', '.join(ROOM_FACTS)}, "
+                             f"got {self.room_fact!r}")
+        if self.thoughts not in ("full", "short"):
+            raise ValueError(f"planner llawco option thoughts must be full or short, got {self.thoughts!r}")
         if self.law_set is None:
             if not self.laws:
                 raise ValueError("planner llawco needs options.laws: the path of a law file")
@@ -54,13 +82,22 @@ class LLawCoPlanner(LLMPlanner):
         obs, answer = self._index.nearest(observation)
         return self._example.safe_substitute(example_observation=obs, example_answer=answer) + user
 
+    def observed_thoughts(self, observation: str) -> tuple[str, ...]:
+        """The thoughts `thought_decoding: observed` chooses among: each law of the prompt cited with the
+        fact this observation shows for it."""
+        return tuple(cite(law, observation, self.room_fact, self.thoughts) for law in self.law_set)
+
     def action_request(self, d: Decision, menu=None) -> Request:
-        """Thought and action in one generation; when constrained, the action after `Action:` is scored
-        among the menu's answers (the thought stays free)."""
+        """Thought and action in one generation; when constrained, the action after `Action:` is decoded
+        among the menu's answers (the thought free), or with `thought_decoding: observed` thought and
+        action together among the observed thoughts and the menu's answers."""
         user = self._with_example(self.user_prompt(d.observation, d.agent), d.observation)
         allowed = self.allowed(menu)
-        return Request.chat([{"role": "system", "content": self.system()}, {"role": "user", "content": user}],
-                            self.sampling, d.seed, allowed, "Action:" if allowed else None)
+        messages = [{"role": "system", "content": self.system()}, {"role": "user", "content": user}]
+        if allowed and self.thought_decoding == "observed":
+            answers = tuple(f"Thought: {t}\nAction: {a}" for t in self.observed_thoughts(d.observation) for a in allowed)
+            return Request.chat(messages, self.sampling, d.seed, answers)
+        return Request.chat(messages, self.sampling, d.seed, allowed, "Action:" if allowed else None)
 
 
 register_planner("llawco", LLawCoPlanner)

@@ -315,6 +315,10 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
         options.setdefault("answers", cfg["answers"])
         if thinks(cfg):
             options["laws"] = inference_laws(cfg)
+            if options.get("thought_decoding") == "observed":  # the facts as reflection wrote them
+                for key in ("room_fact", "thoughts"):
+                    if key in cfg["analyst"]:
+                        options.setdefault(key, cfg["analyst"][key])
             if cfg["rag"]:
                 options["examples"] = p["sft_data"]
         else:

@@ -2,6 +2,7 @@
 idealised-imitation ceiling (habit mixes played in JAX)."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -109,6 +110,7 @@ def test_alignment_counts_the_reflected_agents_breaks_only():
     assert tolerant.aligned(alice_bad, laws)[0]
 
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OBS = ("goal: Transport 2 apples to the bed. bed: <Bedroom> (4000)\n"
        "me: Alice | frame 1086/3000 | delivered 2/10\nhold: <apple> (944) | -\nhere: <Bedroom> (4000) part: -\n"
        "rooms: <Kitchen> (1000) all: <bowl> (545); <Bathroom> (2000) none: -; <Office> (5000) part: -\n")
@@ -311,3 +313,50 @@ def test_the_intervention_answers_are_scored_among_the_menu_and_the_messages():
     result = studies.intervention(backend, laws, OBS, menu, 4, planner=planner)
     assert seen[0] == ("go to <Kitchen> (1000)", "send a message: I take the kitchen.")
     assert result.actions == {"send a message: <your message>": 4}
+
+
+def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_observation_shows(tmp_path):
+    """`thought_decoding: observed`: a small model wrote "here part" in rooms its prompt showed fully seen
+    and explored them again. The thought is then chosen with the action among allowed answers, each law of
+    the prompt cited with the fact the observation shows (as reflection writes it), so a cited fact is true."""
+    from agents.harness import Harness
+    from agents.llm.scripted import ScriptedBackend
+    from agents.planners import split_thought
+    from jaxworld.trace import load_records
+    from llawco.analysts import cite
+    from llawco.inference import LLawCoPlanner
+    from llawco import pipeline
+
+    laws = [Law("Remember Explored Rooms", "Do not explore a room you have already explored."),
+            Law("Prioritize Containers", "Fetch a container early.")]
+    save_laws(str(tmp_path / "laws.yaml"), laws)
+    requests = []
+
+    def fn(request):
+        requests.append(request)
+        return request.allowed[-1]  # the last law, with the menu's last option
+
+    options = {"constrained": True, "answers": "texts", "laws": str(tmp_path / "laws.yaml"),
+               "thought_decoding": "observed", "room_fact": "here"}
+    cfg = {"name": "observed", "split": "test", "episodes": 1, "batch_size": 1, "style": "compact",
+           "agents": [{"planner": "llawco", "backend": "m", "options": options}, {"planner": "heuristic"}],
+           "backends": {"m": {"type": "scripted"}}, "world": {"max_frames": 300, "move_frames": 6},
+           "trace_prompts": True, "output": str(tmp_path / "out")}
+    Harness(cfg, {"m": ScriptedBackend(fn)}).run(progress=False)
+    decisions = load_records(str(tmp_path / "out"))[0].of(0)
+    assert len(requests) == len(decisions) >= 2
+    for request, d in zip(requests, decisions):
+        assert request.answer_after is None  # thought and action are one allowed answer
+        thoughts = [cite(law, d.prompt, "here") for law in laws]
+        actions = sorted({split_thought(a)[1] for a in request.allowed})
+        assert sorted(request.allowed) == sorted(f"Thought: {t}\nAction: {a}" for t in thoughts for a in actions)
+        assert d.thought == thoughts[-1] and d.choice.text == split_thought(request.allowed[-1])[1]
+    assert thoughts[0].startswith("Remember Explored Rooms | here ")
+    with pytest.raises(ValueError, match="thought_decoding: observed .* needs constrained: true"):
+        LLawCoPlanner(law_set=laws, thought_decoding="observed")
+    with pytest.raises(ValueError, match="thought_decoding must be one of free, observed, got 'guess'"):
+        LLawCoPlanner(law_set=laws, constrained=True, thought_decoding="guess")
+    # The pipeline gives the planner the analyst's fact rule, so that the offered thoughts are reflection's.
+    study = pipeline.load_pipeline_config(os.path.join(ROOT, "configs", "llawco", "cpu_study.yaml"), ["analyst.room_fact=here", "eval.overrides=[agents.0.options.thought_decoding=observed]"])
+    seat = pipeline.eval_config(study, None, None)["agents"][0]
+    assert seat["options"]["room_fact"] == "here" and seat["options"]["thoughts"] == "short"
