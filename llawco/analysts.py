@@ -212,10 +212,7 @@ class RulesAnalyst:
     room_fact: str = "left"
 
     def __post_init__(self):
-        if self.room_fact not in ROOM_FACTS:
-            raise ValueError(f"analyst option room_fact must be one of {', '.join(ROOM_FACTS)}, got {self.room_fact!r}")
-        if self.thoughts not in ("full", "short"):
-            raise ValueError(f"analyst option thoughts must be full or short, got {self.thoughts!r}")
+        check_thought_rule(self.room_fact, self.thoughts, "analyst")
         if self.rank not in RANKS:
             raise ValueError(f"analyst option rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
         if not isinstance(self.max_breaks, int) or self.max_breaks < 0:
@@ -317,6 +314,18 @@ class RulesAnalyst:
         if law is None:
             return f"No law bears on this | {state_fact(observation, None, self.room_fact)}"
         return cite(law, observation, self.room_fact, self.thoughts)
+
+
+THOUGHT_FORMS = ("full", "short")
+
+
+def check_thought_rule(room_fact: str, thoughts: str, owner: str) -> None:
+    """The options that say how a thought is written (`room_fact`, `thoughts`), checked where they are given
+    (the analyst that writes thoughts, the planner that offers them): a ValueError naming `owner`'s option."""
+    if room_fact not in ROOM_FACTS:
+        raise ValueError(f"{owner} option room_fact must be one of {', '.join(ROOM_FACTS)}, got {room_fact!r}")
+    if thoughts not in THOUGHT_FORMS:
+        raise ValueError(f"{owner} option thoughts must be {' or '.join(THOUGHT_FORMS)}, got {thoughts!r}")
 
 
 def cite(law: Law, observation: str, room_fact: str = "left", thoughts: str = "short") -> str:

@@ -22,7 +22,7 @@ import re
 
 from agents.llm.base import Request, Sampling
 from agents.planners import Decision, LLMPlanner, load_template, register_planner
-from llawco.analysts import ROOM_FACTS, cite
+from llawco.analysts import check_thought_rule, cite
 from llawco.laws import Law, laws_text, load_laws
 
 THOUGHT_DECODINGS = ("free", "observed")
@@ -53,11 +53,7 @@ class LLawCoPlanner(LLMPlanner):
         if self.thought_decoding == "observed" and not self.constrained:
             raise ValueError("planner llawco option thought_decoding: observed chooses the thought among allowed "
                              "answers and needs constrained: true")
-        if self.room_fact not in ROOM_FACTS:
-            raise ValueError(f"planner llawco option room_fact must be one of {', '.join(ROOM_FACTS)}, "
-                             f"got {self.room_fact!r}")
-        if self.thoughts not in ("full", "short"):
-            raise ValueError(f"planner llawco option thoughts must be full or short, got {self.thoughts!r}")
+        check_thought_rule(self.room_fact, self.thoughts, "planner llawco")
         if self.law_set is None:
             if not self.laws:
                 raise ValueError("planner llawco needs options.laws: the path of a law file")

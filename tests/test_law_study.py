@@ -356,6 +356,12 @@ def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_obs
         LLawCoPlanner(law_set=laws, thought_decoding="observed")
     with pytest.raises(ValueError, match="thought_decoding must be one of free, observed, got 'guess'"):
         LLawCoPlanner(law_set=laws, constrained=True, thought_decoding="guess")
+    with pytest.raises(ValueError, match="planner llawco option room_fact must be one of left, here, got 'there'"):
+        LLawCoPlanner(law_set=laws, constrained=True, room_fact="there")
+    with pytest.raises(ValueError, match="planner llawco option thoughts must be full or short, got 'long'"):
+        LLawCoPlanner(law_set=laws, constrained=True, thoughts="long")
+    with pytest.raises(ValueError, match="analyst option thoughts must be full or short, got 'long'"):
+        RulesAnalyst(thoughts="long")
     # The pipeline gives the planner the analyst's fact rule, so that the offered thoughts are reflection's.
     study = pipeline.load_pipeline_config(os.path.join(ROOT, "configs", "llawco", "cpu_study.yaml"), ["analyst.room_fact=here", "eval.overrides=[agents.0.options.thought_decoding=observed]"])
     seat = pipeline.eval_config(study, None, None)["agents"][0]
