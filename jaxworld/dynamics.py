@@ -131,21 +131,26 @@ def step_until_decision(state: T.State, action: T.Action, params: T.Params,
     apply_actions) first.
     """
     state = apply_actions(state, action, needs_decision(state), params)
-
-    def waiting(s):
-        return ~s.done & ~jnp.any(needs_decision(s))
-
     # The loop stops before a finished episode would step (also under vmap, where the loop keeps the old
     # value of every episode whose condition is false), so it steps without frame_step's guard.
     if max_frames is None:
         max_frames = params.max_frames  # (no call can take more frames than an episode has)
+    return jax.lax.while_loop(lambda c: (c[0] < max_frames) & running(c[1]),
+                              lambda c: advance_to_event(c[0], c[1], max_frames, params), (0, state))[1]
 
-    def body(c):
-        taken, s = c
-        skipped = _skip_quiet(s, max_frames - 1 - taken, params)
-        return taken + 1 + (skipped.frame - s.frame), _advance(skipped, params)
 
-    return jax.lax.while_loop(lambda c: (c[0] < max_frames) & waiting(c[1]), body, (0, state))[1]
+def running(state: T.State) -> jax.Array:
+    """bool: the episode goes on and nobody has to decide (what step_until_decision advances)."""
+    return ~state.done & ~jnp.any(needs_decision(state))
+
+
+def advance_to_event(taken, state: T.State, max_frames, params: T.Params):
+    """One iteration of step_until_decision's frame loop, `(taken, state) -> (taken, state)`: jump over
+    the quiet frames ahead (leaving the call, which has taken `taken` of its `max_frames` frames, at least
+    one), then step one frame. For a `running` state with `taken < max_frames` only: it does not guard a
+    finished episode."""
+    skipped = _skip_quiet(state, max_frames - 1 - taken, params)
+    return taken + 1 + (skipped.frame - state.frame), _advance(skipped, params)
 
 
 def _skip_quiet(state: T.State, limit, params: T.Params) -> T.State:

@@ -48,6 +48,10 @@ def _world_jit(static_argnames: tuple[str, ...]):
 # Frames per decision round. Under vmap a round lasts as long as its slowest episode, so a bound keeps
 # one long skill from holding the batch; results do not depend on it (BENCHMARKS.md, world throughput, on the round length).
 ROUND_FRAMES = 32
+# play_batch ends a round once no more than this share of the live episodes still advance: deciding
+# costs the batch less than one frame does, so the episodes that wait are served at once rather than held
+# for the slowest one. Results do not depend on it (BENCHMARKS.md, world throughput, on the round quorum).
+ROUND_QUORUM = 0.75
 
 
 def decision_round(policy: Policy, params: T.Params):
@@ -72,13 +76,44 @@ def run_episode(spec: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.Stat
     return jax.lax.while_loop(lambda s: ~s.done, decision_round(policy, params), dynamics.reset(spec, params))
 
 
-def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params) -> T.State:
+def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
+               quorum: float = ROUND_QUORUM) -> T.State:
     """Final states of a batch of episodes, bit for bit those of vmapping :func:`run_episode`, in one loop
-    of rounds over the batch. vmap of run_episode's while loop selects every episode's whole state after
-    each round, to keep the finished ones; a finished episode's round already keeps its state, so this
-    loop drops that select. (The frame loop inside a round, vmapped, still selects per episode.)"""
+    of rounds over the batch.
+
+    A round gives the deciding agents the policy's action, then runs the frame loop of
+    dynamics.step_until_decision for the whole batch at once, each episode stepping while it is
+    `running` (for at most ROUND_FRAMES frames), and stops once no more than `quorum` (a share in [0, 1])
+    of the live episodes still step: 0 holds every round for its slowest episode. An episode stopped mid-skill goes on in the next round, where none of its agents
+    decides (the action goes to deciding agents only), so its frames are those of run_episode. A finished
+    episode is never stepped and its round keeps its state."""
+    if not 0.0 <= quorum <= 1.0:
+        raise ValueError(f"play_batch: quorum must be a share in [0, 1], got {quorum}")
+    key = jax.random.key(0)
+    decide = jax.vmap(lambda s: dynamics.apply_actions(s, policy(key, s, params), dynamics.needs_decision(s), params))
+    advance = jax.vmap(lambda taken, s: dynamics.advance_to_event(taken, s, ROUND_FRAMES, params))
+
+    def stepping(taken, s):
+        return (taken < ROUND_FRAMES) & jax.vmap(dynamics.running)(s)
+
+    def go_on(c):
+        taken, s, first = c
+        step = stepping(taken, s)
+        return jnp.any(step) & (first | (jnp.sum(step) > quorum * jnp.sum(~s.done)))
+
+    def frame_loop_body(c):
+        taken, s, _ = c
+        step = stepping(taken, s)
+        keep = lambda new, old: jnp.where(step.reshape(step.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
+        new_taken, new_s = advance(taken, s)
+        return keep(new_taken, taken), jax.tree.map(keep, new_s, s), jnp.zeros((), bool)
+
+    def one_round(s):
+        taken = jnp.zeros(s.done.shape, jnp.int32)
+        return jax.lax.while_loop(go_on, frame_loop_body, (taken, decide(s), jnp.ones((), bool)))[1]
+
     state = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
-    return jax.lax.while_loop(lambda s: ~jnp.all(s.done), jax.vmap(decision_round(policy, params)), state)
+    return jax.lax.while_loop(lambda s: ~jnp.all(s.done), one_round, state)
 
 
 @_world_jit(static_argnames=("agents", "split"))

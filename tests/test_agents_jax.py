@@ -87,10 +87,12 @@ def test_episodes_in_decision_rounds_equal_the_policy_before_every_frame(tdw24):
 
 @pytest.mark.parametrize("agents", [("oracle", "random"), "population"])
 def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
-    """rollout.play_batch drops vmap's per-episode select after each round; it relies on a finished
-    episode's round keeping the state bit for bit. Both are checked on a batch whose episodes end in
-    different rounds (so finished ones do take rounds), for a team with a message-sending population
-    seat; the heuristic team is covered by the golden digest, which run_batch plays with play_batch."""
+    """rollout.play_batch drops vmap's per-episode select after each round, and ends a round at a quorum
+    of waiting episodes (those stopped mid-skill go on in the next); it relies on a finished episode's
+    round keeping the state bit for bit. All are checked on a batch whose episodes end in different
+    rounds (so finished ones do take rounds), at the default quorum and at both ends of its range, for a
+    team with a message-sending population seat; the heuristic team is covered by the golden digest,
+    which run_batch plays with play_batch."""
     import jax
     import jax.numpy as jnp
 
@@ -115,22 +117,31 @@ def test_one_loop_over_the_batch_equals_a_loop_per_episode(tdw24, agents):
     def programs(specs):
         per_episode = jax.vmap(lambda sp: rollout.run_episode(sp, policy, params))(specs)
         one_loop = rollout.play_batch(specs, policy, params)
+        quorums = [rollout.play_batch(specs, policy, params, quorum=q) for q in (0.0, 1.0)]
         # the rounds each episode needs: the batch's loop runs the longest, the others idle in it
         start = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
         _, rounds = jax.lax.while_loop(lambda c: ~jnp.all(c[0].done),
                                        lambda c: (one_round(c[0]), c[1] + ~c[0].done), (start, jnp.zeros(n, int)))
         # a finished episode whose agents would decide if it were live: the ~done guards are what hold it
         ready = one_loop._replace(skill=jnp.zeros_like(one_loop.skill), busy=jnp.zeros_like(one_loop.busy))
-        return per_episode, one_loop, rounds, one_round(one_loop), ready, one_round(ready)
+        return per_episode, one_loop, quorums, rounds, one_round(one_loop), ready, one_round(ready)
 
-    per_episode, one_loop, rounds, after_one_more, ready, ready_after = programs(specs)
+    per_episode, one_loop, quorums, rounds, after_one_more, ready, ready_after = programs(specs)
     assert np.ptp(np.asarray(rounds)) > 0, "the episodes end in the same round: nothing idles in the loop"
     assert np.asarray(one_loop.done).all()
     if population:
         assert np.asarray(one_loop.messages_sent).sum() > 0
     assert_equal(per_episode, one_loop, "one loop against a loop per episode")
+    for q, final in zip((0.0, 1.0), quorums):
+        assert_equal(per_episode, final, f"one loop at quorum {q} against a loop per episode")
     assert_equal(one_loop, after_one_more, "a finished round moved")
     assert_equal(ready, ready_after, "a finished round with idle agents moved")
+
+
+def test_play_batch_refuses_a_quorum_outside_0_1(tdw24):
+    specs = episodes.specs(tdw24[:2])
+    with pytest.raises(ValueError, match=r"play_batch: quorum must be a share in \[0, 1\], got 1.5"):
+        rollout.play_batch(specs, policies.team_policy(("heuristic",)), T.Params(), quorum=1.5)
 
 
 # Golden trajectories: exact outcomes of fixed episodes. A change here is a change of the world or of
