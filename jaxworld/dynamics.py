@@ -85,16 +85,39 @@ def frame_step(state: T.State, params: T.Params) -> T.State:
 def _advance(state: T.State, params: T.Params) -> T.State:
     """frame_step for an episode known to be live. (The guard for finished episodes selects the whole
     state; a loop that never steps a finished episode does without it.)"""
+    stepped, outbox = _advance_held(state, params)
+    return deliver(stepped, outbox, params)
+
+
+def _advance_held(state: T.State, params: T.Params) -> tuple[T.State, messages.Outbox]:
+    """_advance with the frame's messages returned, not pushed (see :func:`deliver`)."""
     reveal = (state.skill == T.Skill.EXPLORE) & (state.busy == 0)
+    A = params.num_agents
 
-    def agent_turn(k, s):
-        return skills.run_skill(s, (k + s.frame) % params.num_agents, params)
+    def agent_turn(k, c):
+        s, sent, heard_by = c
+        a = (k + s.frame) % A
+        s, send, hear = skills.run_skill(s, a, params)
+        return s, sent.at[a].set(send), heard_by.at[a].set(hear)
 
-    stepped = jax.lax.fori_loop(0, params.num_agents, agent_turn, state)
+    no_mail = (jnp.zeros(A, bool), jnp.zeros((A, A), bool))
+    stepped, sent, heard_by = jax.lax.fori_loop(0, A, agent_turn, (state, *no_mail))
     stepped = observation.observe(stepped, reveal, params)
     frame = stepped.frame + 1
     done = (delivered_targets(stepped) >= T.NUM_TARGETS) | (frame >= params.max_frames)
-    return stepped._replace(frame=frame, done=done)
+    return stepped._replace(frame=frame, done=done), messages.Outbox(sent, heard_by)
+
+
+def deliver(state: T.State, outbox: messages.Outbox, params: T.Params) -> T.State:
+    """Push the messages that the turns of the frame just stepped sent (`outbox`), in the frame's turn
+    order, stamped with its frame: the state that pushing each at its turn gives. (No turn and no look
+    reads the messages, and who hears one was decided at its turn.) An empty outbox changes nothing."""
+    frame = state.frame - 1
+    s = state._replace(frame=frame)
+    for k in range(params.num_agents):
+        a = (k + frame) % params.num_agents
+        s = messages.push(s, a, params, when=outbox.sent[a], heard_by=outbox.heard_by[a])
+    return s._replace(frame=state.frame)
 
 
 def step(key: jax.Array, state: T.State, action: T.Action, params: T.Params):
@@ -149,8 +172,17 @@ def advance_to_event(taken, state: T.State, max_frames, params: T.Params):
     the quiet frames ahead (leaving the call, which has taken `taken` of its `max_frames` frames, at least
     one), then step one frame. For a `running` state with `taken < max_frames` only: it does not guard a
     finished episode."""
+    taken, stepped, outbox = advance_to_event_held(taken, state, max_frames, params)
+    return taken, deliver(stepped, outbox, params)
+
+
+def advance_to_event_held(taken, state: T.State, max_frames, params: T.Params):
+    """:func:`advance_to_event` with the stepped frame's messages returned, not pushed: `(taken, state,
+    outbox)`, and `deliver(state, outbox, params)` is advance_to_event's state. Under vmap a push writes
+    every episode's message buffer; a batch's loop can push only when some episode sent something."""
     skipped = _skip_quiet(state, max_frames - 1 - taken, params)
-    return taken + 1 + (skipped.frame - state.frame), _advance(skipped, params)
+    stepped, outbox = _advance_held(skipped, params)
+    return taken + 1 + (skipped.frame - state.frame), stepped, outbox
 
 
 def _skip_quiet(state: T.State, limit, params: T.Params) -> T.State:

@@ -42,19 +42,38 @@ def decode(data, length) -> str:
     return raw.decode("utf-8", errors="replace")
 
 
-def push(state: T.State, sender: jax.Array, params: T.Params, when: jax.Array | bool = True) -> T.State:
-    """Append the sender's pending message to the episode's ring buffer and deliver it, if `when`.
+# The State fields that a push writes.
+MAIL_FIELDS = ("msg_bytes", "msg_len", "msg_sender", "msg_frame", "msg_count", "msg_received", "messages_sent")
 
-    Every agent but the speaker receives it; with `params.message_range > 0` only those within that
-    Chebyshev distance (in any room) do. When `when` is false nothing changes: the writes go to an
-    out-of-range slot, which the scatters drop, so that under `vmap` the buffer is not selected whole.
-    """
-    when = jnp.asarray(when, bool)
-    slot = jnp.where(when, state.msg_count % params.message_capacity, params.message_capacity)
+
+class Outbox(NamedTuple):
+    """The messages of one frame's turns, not yet pushed (see dynamics.advance_to_event)."""
+
+    sent: jax.Array  # bool[A]: agent a sent its pending message this frame
+    heard_by: jax.Array  # bool[A, A]: heard_by[a, b], agent b receives agent a's message
+
+
+def receivers(state: T.State, sender: jax.Array, params: T.Params) -> jax.Array:
+    """bool[A]: who hears the sender now. Every agent but the speaker; with `params.message_range > 0`
+    only those within that Chebyshev distance (in any room)."""
     others = jnp.arange(params.num_agents) != sender
     if params.message_range > 0:
         gap = jnp.abs(state.agent_pos - state.agent_pos[sender]).max(-1)
         others = others & (gap <= params.message_range)
+    return others
+
+
+def push(state: T.State, sender: jax.Array, params: T.Params, when: jax.Array | bool = True,
+         heard_by: jax.Array | None = None) -> T.State:
+    """Append the sender's pending message to the episode's ring buffer and deliver it, if `when`.
+
+    It reaches `heard_by` (bool[A]), by default :func:`receivers` now. When `when` is false nothing
+    changes: the writes go to an out-of-range slot, which the scatters drop, so that under `vmap` the
+    buffer is not selected whole.
+    """
+    when = jnp.asarray(when, bool)
+    slot = jnp.where(when, state.msg_count % params.message_capacity, params.message_capacity)
+    others = receivers(state, sender, params) if heard_by is None else heard_by
     return state._replace(
         msg_bytes=state.msg_bytes.at[slot].set(state.pending_msg[sender], mode="drop"),
         msg_len=state.msg_len.at[slot].set(state.pending_len[sender], mode="drop"),

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
 
-from jaxworld import batch, dynamics, episodes
+from jaxworld import batch, dynamics, episodes, messages
 from jaxworld import types as T
 from jaxworld.policies import Policy, get_policy, team_policy, with_oracle_seats
 from jaxworld.policies.population import HABITS, Population
@@ -86,12 +86,14 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
     `running` (for at most ROUND_FRAMES frames), and stops once no more than `quorum` (a share in [0, 1])
     of the live episodes still step: 0 holds every round for its slowest episode. An episode stopped mid-skill goes on in the next round, where none of its agents
     decides (the action goes to deciding agents only), so its frames are those of run_episode. A finished
-    episode is never stepped and its round keeps its state."""
+    episode is never stepped and its round keeps its state. A frame's messages are pushed only when some
+    episode sent one (dynamics.advance_to_event_held): a push writes every episode's buffer."""
     if not 0.0 <= quorum <= 1.0:
         raise ValueError(f"play_batch: quorum must be a share in [0, 1], got {quorum}")
     key = jax.random.key(0)
     decide = jax.vmap(lambda s: dynamics.apply_actions(s, policy(key, s, params), dynamics.needs_decision(s), params))
-    advance = jax.vmap(lambda taken, s: dynamics.advance_to_event(taken, s, ROUND_FRAMES, params))
+    advance = jax.vmap(lambda taken, s: dynamics.advance_to_event_held(taken, s, ROUND_FRAMES, params))
+    deliver = jax.vmap(lambda s, outbox: dynamics.deliver(s, outbox, params))
 
     def stepping(taken, s):
         return (taken < ROUND_FRAMES) & jax.vmap(dynamics.running)(s)
@@ -105,8 +107,10 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
         taken, s, _ = c
         step = stepping(taken, s)
         keep = lambda new, old: jnp.where(step.reshape(step.shape + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
-        new_taken, new_s = advance(taken, s)
-        return keep(new_taken, taken), jax.tree.map(keep, new_s, s), jnp.zeros((), bool)
+        new_taken, new_s, outbox = advance(taken, s)
+        s = jax.tree.map(keep, new_s, s)  # (the message buffers pass through unchanged: no select)
+        outbox = outbox._replace(sent=outbox.sent & step[:, None])
+        return keep(new_taken, taken), _post(s, outbox, deliver), jnp.zeros((), bool)
 
     def one_round(s):
         taken = jnp.zeros(s.done.shape, jnp.int32)
@@ -114,6 +118,19 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
 
     state = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
     return jax.lax.while_loop(lambda s: ~jnp.all(s.done), one_round, state)
+
+
+def _post(state: T.State, outbox, deliver) -> T.State:
+    """A batch's state with the frame's messages pushed (`deliver`, vmapped dynamics.deliver), only when
+    some episode sent one. Only the message fields pass through the branch, so a frame without
+    messages copies nothing."""
+
+    def push(mail):
+        pushed = deliver(state._replace(**mail), outbox)
+        return {k: getattr(pushed, k) for k in messages.MAIL_FIELDS}
+
+    mail = {k: getattr(state, k) for k in messages.MAIL_FIELDS}
+    return state._replace(**jax.lax.cond(jnp.any(outbox.sent), push, lambda mail: mail, mail))
 
 
 @_world_jit(static_argnames=("agents", "split"))

@@ -1,7 +1,8 @@
 """The high-level skills as per-agent state machines, one primitive per call.
 
 `run_skill(state, a, params)` executes one primitive of agent `a`'s current skill (a move, a grasp, a
-put-in, a drop, a message, a wait) and sets `busy` to the primitive's frame cost minus one. A skill ends by
+put-in, a drop, a message, a wait) and sets `busy` to the primitive's frame cost minus one; a message
+it sends is returned, for the frame's end to push (dynamics). A skill ends by
 setting `skill = NONE` and its `outcome`. A skill that cannot start ends in its first frame, which still
 costs that frame. Each skill's branch says what its primitive does as an :class:`Effect`; :func:`apply`
 writes that into the state.
@@ -58,9 +59,12 @@ def _pick(pred, on_true: Effect, on_false: Effect) -> Effect:
 
 
 def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Array,
-          waiting: jax.Array | bool = False) -> T.State:
+          waiting: jax.Array | bool = False) -> tuple[T.State, jax.Array, jax.Array]:
     """Write agent a's effect into the state. `carrier`: object_locations(state)[2], from before it.
-    `waiting`: the agent only waits out its primitive (`busy` counts down and `effect` is ignored)."""
+    `waiting`: the agent only waits out its primitive (`busy` counts down and `effect` is ignored).
+
+    A message is not pushed here: returns (state, sent, heard_by), whether agent a sent its pending
+    message and who hears it now (messages.receivers), for the frame's end to push."""
     # A waiting agent's effect is the idle one, which writes nothing: under vmap this selects a dozen
     # scalars, not the whole state.
     e = _pick(waiting, _effect(), effect)
@@ -97,7 +101,7 @@ def apply(state: T.State, a, effect: Effect, params: T.Params, carrier: jax.Arra
         obj_pos=jnp.where(carried[:, None], state.bed_pos, state.obj_pos),
         obj_room=jnp.where(carried, state.bed_room, state.obj_room),
     )
-    return messages.push(state, a, params, when=e.send)
+    return state, e.send, messages.receivers(state, a, params)
 
 
 def _toward(pos: jax.Array, goal: jax.Array) -> jax.Array:
@@ -272,8 +276,9 @@ _DISTINCT = list(dict.fromkeys(list(_BRANCHES.values()) + [_skill_invalid]))
 _BRANCH_OF = jnp.asarray([_DISTINCT.index(b) for b in list(_BRANCHES.values()) + [_skill_invalid]], jnp.int32)
 
 
-def run_skill(state: T.State, a, params: T.Params) -> T.State:
-    """One frame of agent a: wait out the current primitive, or execute the next one."""
+def run_skill(state: T.State, a, params: T.Params) -> tuple[T.State, jax.Array, jax.Array]:
+    """One frame of agent a: wait out the current primitive, or execute the next one. Returns (state,
+    sent, heard_by), as :func:`apply` does: a message sent is pushed at the frame's end."""
     branches = [lambda c, b=b: b(c, a, params) for b in _DISTINCT]
     ctx = _Context(state, *object_locations(state))
     busy = state.busy[a] > 0
