@@ -83,11 +83,12 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
 
     A round gives the deciding agents the policy's action, then runs the frame loop of
     dynamics.step_until_decision for the whole batch at once, each episode stepping while it is
-    `running` (for at most ROUND_FRAMES frames), and stops once no more than `quorum` (a share in [0, 1])
-    of the live episodes still step: 0 holds every round for its slowest episode. An episode stopped mid-skill goes on in the next round, where none of its agents
-    decides (the action goes to deciding agents only), so its frames are those of run_episode. A finished
-    episode is never stepped and its round keeps its state. A frame's messages are pushed only when some
-    episode sent one (dynamics.advance_to_event_held): a push writes every episode's buffer."""
+    `running` (for at most ROUND_FRAMES frames), and stops once no more than `quorum` (a share in
+    [0, 1]) of the live episodes still step: 0 holds every round for its slowest episode. An episode
+    stopped mid-skill goes on in the next round, where none of its agents decides (the action goes to
+    deciding agents only), so its frames are those of run_episode. A finished episode is never stepped
+    and its round keeps its state. A frame's messages are pushed only when some episode sent one
+    (dynamics.advance_to_event_held): under vmap a push writes every episode's buffer."""
     if not 0.0 <= quorum <= 1.0:
         raise ValueError(f"play_batch: quorum must be a share in [0, 1], got {quorum}")
     key = jax.random.key(0)

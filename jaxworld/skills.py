@@ -1,9 +1,9 @@
 """The high-level skills as per-agent state machines, one primitive per call.
 
 `run_skill(state, a, params)` executes one primitive of agent `a`'s current skill (a move, a grasp, a
-put-in, a drop, a message, a wait) and sets `busy` to the primitive's frame cost minus one; a message
-it sends is returned, for the frame's end to push (dynamics). A skill ends by
-setting `skill = NONE` and its `outcome`. A skill that cannot start ends in its first frame, which still
+put-in, a drop, a message, a wait) and sets `busy` to the primitive's frame cost minus one; a message it
+sends is returned, for the frame's end to push (dynamics.deliver). A skill ends by setting `skill = NONE`
+and its `outcome`. A skill that cannot start ends in its first frame, which still
 costs that frame. Each skill's branch says what its primitive does as an :class:`Effect`; :func:`apply`
 writes that into the state.
 """
