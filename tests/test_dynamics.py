@@ -133,6 +133,24 @@ def test_messages_reach_everyone_but_the_speaker(world, start, params):
     assert int(out.busy[0]) == params.message_frames + n // params.message_bytes_per_frame - 1
 
 
+@pytest.mark.parametrize("frame", [10, 11])
+def test_messages_of_one_frame_keep_its_turn_order(world, start, params, frame):
+    """Both agents talk in the same frame: the ring buffer holds the messages in that frame's turn order
+    (agent `frame % 2` first), stamped with the frame, as pushing each at its turn did before
+    dynamics.deliver pushed them at the frame's end."""
+    msg = np.zeros((2, params.message_len), np.uint8)
+    msg[0, :3], msg[1, :5] = 65, 66
+    action = per_agent((S.SEND_MESSAGE,), (S.SEND_MESSAGE,))._replace(msg=jnp.asarray(msg),
+                                                                      msg_len=jnp.array([3, 5]))
+    out = run_frames(world, start._replace(frame=jnp.int32(frame)), action)
+    first = frame % 2
+    assert int(out.msg_count) == 2
+    assert np.asarray(out.msg_sender[:2]).tolist() == [first, 1 - first]
+    assert np.asarray(out.msg_len[:2]).tolist() == [[3, 5][first], [3, 5][1 - first]]
+    assert np.asarray(out.msg_frame[:2]).tolist() == [frame, frame]
+    assert np.asarray(out.msg_received[:, :2]).tolist() == [[first == 1, first == 0], [first == 0, first == 1]]
+
+
 @pytest.mark.parametrize("count", [0, 5, 16, 37])  # the ring buffer empty, part full, full, wrapped
 def test_a_push_that_is_not_sent_changes_nothing(start, params, count):
     """`push(..., when=False)` leaves every bit of the state as it was (its writes are dropped), and
