@@ -113,11 +113,10 @@ def deliver(state: T.State, outbox: messages.Outbox, params: T.Params) -> T.Stat
     order, stamped with its frame: the state that pushing each at its turn gives. (No turn and no look
     reads the messages, and who hears one was decided at its turn.) An empty outbox changes nothing."""
     frame = state.frame - 1
-    s = state._replace(frame=frame)
     for k in range(params.num_agents):
         a = (k + frame) % params.num_agents
-        s = messages.push(s, a, params, when=outbox.sent[a], heard_by=outbox.heard_by[a])
-    return s._replace(frame=state.frame)
+        state = messages.push(state, a, params, when=outbox.sent[a], heard_by=outbox.heard_by[a], frame=frame)
+    return state
 
 
 def step(key: jax.Array, state: T.State, action: T.Action, params: T.Params):

@@ -42,10 +42,6 @@ def decode(data, length) -> str:
     return raw.decode("utf-8", errors="replace")
 
 
-# The State fields that a push writes.
-MAIL_FIELDS = ("msg_bytes", "msg_len", "msg_sender", "msg_frame", "msg_count", "msg_received", "messages_sent")
-
-
 class Outbox(NamedTuple):
     """The messages of one frame's turns, not yet pushed (see dynamics.advance_to_event)."""
 
@@ -64,10 +60,11 @@ def receivers(state: T.State, sender: jax.Array, params: T.Params) -> jax.Array:
 
 
 def push(state: T.State, sender: jax.Array, params: T.Params, when: jax.Array | bool = True,
-         heard_by: jax.Array | None = None) -> T.State:
+         heard_by: jax.Array | None = None, frame: jax.Array | None = None) -> T.State:
     """Append the sender's pending message to the episode's ring buffer and deliver it, if `when`.
 
-    It reaches `heard_by` (bool[A]), by default :func:`receivers` now. When `when` is false nothing
+    It reaches `heard_by` (bool[A]), by default :func:`receivers` now, and is stamped with `frame`, by
+    default the state's. When `when` is false nothing
     changes: the writes go to an out-of-range slot, which the scatters drop, so that under `vmap` the
     buffer is not selected whole.
     """
@@ -78,7 +75,7 @@ def push(state: T.State, sender: jax.Array, params: T.Params, when: jax.Array | 
         msg_bytes=state.msg_bytes.at[slot].set(state.pending_msg[sender], mode="drop"),
         msg_len=state.msg_len.at[slot].set(state.pending_len[sender], mode="drop"),
         msg_sender=state.msg_sender.at[slot].set(sender, mode="drop"),
-        msg_frame=state.msg_frame.at[slot].set(state.frame, mode="drop"),
+        msg_frame=state.msg_frame.at[slot].set(state.frame if frame is None else frame, mode="drop"),
         msg_count=state.msg_count + when.astype(state.msg_count.dtype),
         msg_received=state.msg_received.at[:, slot].set(others, mode="drop"),
         messages_sent=state.messages_sent.at[sender].add(when.astype(state.messages_sent.dtype)),

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
 
-from jaxworld import batch, dynamics, episodes, messages
+from jaxworld import batch, dynamics, episodes
 from jaxworld import types as T
 from jaxworld.policies import Policy, get_policy, team_policy, with_oracle_seats
 from jaxworld.policies.population import HABITS, Population
@@ -96,6 +96,9 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
     advance = jax.vmap(lambda taken, s: dynamics.advance_to_event_held(taken, s, ROUND_FRAMES, params))
     deliver = jax.vmap(lambda s, outbox: dynamics.deliver(s, outbox, params))
 
+    def post(s, outbox):  # under vmap a push writes every episode's buffer: push only when one was sent
+        return jax.lax.cond(jnp.any(outbox.sent), deliver, lambda s, _: s, s, outbox)
+
     def stepping(taken, s):
         return (taken < ROUND_FRAMES) & jax.vmap(dynamics.running)(s)
 
@@ -111,7 +114,7 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
         new_taken, new_s, outbox = advance(taken, s)
         s = jax.tree.map(keep, new_s, s)  # (the message buffers pass through unchanged: no select)
         outbox = outbox._replace(sent=outbox.sent & step[:, None])
-        return keep(new_taken, taken), _post(s, outbox, deliver), jnp.zeros((), bool)
+        return keep(new_taken, taken), post(s, outbox), jnp.zeros((), bool)
 
     def one_round(s):
         taken = jnp.zeros(s.done.shape, jnp.int32)
@@ -119,19 +122,6 @@ def play_batch(specs: T.EpisodeSpec, policy: Policy, params: T.Params,
 
     state = jax.vmap(lambda sp: dynamics.reset(sp, params))(specs)
     return jax.lax.while_loop(lambda s: ~jnp.all(s.done), one_round, state)
-
-
-def _post(state: T.State, outbox, deliver) -> T.State:
-    """A batch's state with the frame's messages pushed (`deliver`, vmapped dynamics.deliver), only when
-    some episode sent one. Only the message fields pass through the branch, so a frame without
-    messages copies nothing."""
-
-    def push(mail):
-        pushed = deliver(state._replace(**mail), outbox)
-        return {k: getattr(pushed, k) for k in messages.MAIL_FIELDS}
-
-    mail = {k: getattr(state, k) for k in messages.MAIL_FIELDS}
-    return state._replace(**jax.lax.cond(jnp.any(outbox.sent), push, lambda mail: mail, mail))
 
 
 @_world_jit(static_argnames=("agents", "split"))
