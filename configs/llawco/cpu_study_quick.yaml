@@ -9,9 +9,9 @@ run_dir: runs/llawco/cpu_study_quick
 collect: {config: ../eval/collect_study.yaml, overrides: [episodes=128, batch_size=128]}
 backbone:
   agents: [0]
-  max_examples: 1700
+  max_examples: 4000
   law_share: 0.5
-  sft: {epochs: 2, batch_size: 16, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
+  sft: {epochs: 1, batch_size: 4, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
 tau: 0.6
 k: 5
 answers: texts
