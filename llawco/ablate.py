@@ -36,6 +36,7 @@ from agents.planners import LLMPlanner
 from agents.results import describe_machine, git_revision, machine, package_versions
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
+from llawco.sft import ROWS_FILE
 from llawco.traces import load_records
 from llawco.sections import PLANNERS, VARIANTS, AblateConfig
 
@@ -340,6 +341,10 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
         thinks = pipeline.thinks(vcfg) and vcfg.get("student", "model") == "model"
         laws = load_laws(laws_file) if thinks and os.path.exists(laws_file) else None
         extra["thoughts"][key] = S.thought_counts(pipeline.paths(vcfg)["eval"], laws)
+        trained = pipeline.played_model_dir(vcfg)
+        if trained and os.path.exists(os.path.join(trained, ROWS_FILE)):
+            with open(os.path.join(trained, ROWS_FILE), encoding="utf-8") as f:
+                extra["thoughts"][key]["training_rows"] = json.load(f)
     if len(seeded) > 1:  # Full and its seeds: complete runs (population draw, law subsample, SFT seed)
         means = [summary[k]["transport_rate"]["mean"] for k in seeded]
         extra["seeds"] = {"runs": seeded, "means": means, "mean": float(np.mean(means)),
@@ -382,6 +387,12 @@ def config_hash(cfg: dict) -> str:
     return hashlib.sha256(json.dumps(rel(cfg), sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def _cut(rows: dict | None) -> str:
+    if not rows:
+        return "—"
+    return f"{rows['cut']} of {rows['rows']} (longest {rows['longest']}, max_length {rows['max_length']})"
+
+
 def report_markdown(name: str, table: str, extra: dict, revision: str | None = None,
                     cfg_hash: str | None = None, made_on: dict | None = None) -> str:
     parts = [f"# Ablations: {name}\n"]
@@ -410,9 +421,10 @@ def report_markdown(name: str, table: str, extra: dict, revision: str | None = N
                   for a in actions] + [""]
     if extra.get("thoughts"):
         parts += ["## Thoughts in the evaluations\n",
-                  "| Row | model answers | truncated (no `Action:`) | citing one law |", "|---|---|---|---|"]
-        parts += [f"| {key} | {t['answers']} | {t.get('truncated', '—')} | {t.get('citing', '—')} |"
-                  for key, t in extra["thoughts"].items()] + [""]
+                  "| Row | model answers | truncated (no `Action:`) | citing one law | training rows cut to "
+                  "max_length |", "|---|---|---|---|---|"]
+        parts += [f"| {key} | {t['answers']} | {t.get('truncated', '—')} | {t.get('citing', '—')} | "
+                  f"{_cut(t.get('training_rows'))} |" for key, t in extra["thoughts"].items()] + [""]
     if "seeds" in extra:
         sd = extra["seeds"]
         parts += ["## Complete runs across seeds\n",

@@ -148,6 +148,16 @@ def backbone_model(cfg: dict) -> str | None:
     return os.path.join(paths(cfg)["backbone"], "model") if cfg.get("backbone") else None
 
 
+def played_model_dir(cfg: dict) -> str | None:
+    """The folder where the model a variant plays was trained: its SFT folder, else the backbone's (None
+    when the population itself plays, or no model is trained here)."""
+    if cfg.get("student") == "population":
+        return None
+    if cfg.get("sft"):
+        return sft_dir(cfg)
+    return paths(cfg)["backbone"] if cfg.get("backbone") else None
+
+
 def _sft_settings(cfg: dict) -> dict:
     settings = {**learned_settings(cfg["sft"]), "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
     if not settings.get("replay"):

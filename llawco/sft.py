@@ -20,14 +20,17 @@ import dataclasses
 import json
 import os
 import shutil
+import sys
 from typing import Literal
 
 import pydantic
 
 from jaxworld.config import Section
+from jaxworld.files import write_text_atomic
 from llawco.stages import stage_key
 
 IGNORE = -100
+ROWS_FILE = "training_rows.json"  # beside the trained model: how many rows max_length cut
 
 
 # LoRA settings fit for 8-14B models (Qwen3-8B/14B, Llama-3-8B) on one 80 GB GPU: every linear layer,
@@ -118,6 +121,13 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
     return {"input_ids": ids[-max_length:], "labels": labels[-max_length:]}
 
 
+def cut_rows(lengths: list[int], max_length: int) -> dict:
+    """How many training rows were longer than `max_length` tokens, so that their prompts lost their first
+    tokens (the answer is kept; an evaluation sees the whole prompt): `rows`, `cut`, `longest`."""
+    return {"rows": len(lengths), "cut": sum(n > max_length for n in lengths), "longest": max(lengths, default=0),
+            "max_length": max_length}
+
+
 def _weighted_loss(logits, input_ids, labels, attention_mask, prompt_weight: float):
     """Mean next-token loss on the answer plus `prompt_weight` times the mean loss on the prompt."""
     import torch.nn.functional as F
@@ -199,8 +209,6 @@ def _fingerprint(cfg: SFTConfig) -> str:
 def _checkpoints(cfg: SFTConfig) -> tuple[str, bool]:
     """The checkpoint folder, and whether to resume from it: only checkpoints of the same data and
     settings count (others are removed, so a changed run cannot continue a stale one)."""
-    from jaxworld.files import write_text_atomic
-
     folder = os.path.join(cfg.output, "checkpoints")
     stamp, key = os.path.join(folder, "fingerprint.txt"), _fingerprint(cfg)
     if os.path.isdir(folder):
@@ -247,7 +255,12 @@ def train(cfg: SFTConfig) -> str:
         model = get_peft_model(model, LoraConfig(
             r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout, target_modules=list(cfg.target_modules),
             modules_to_save=list(cfg.modules_to_save) or None, task_type="CAUSAL_LM"))
-    data = [tokenize_example(tokenizer, r["messages"], cfg.max_length) for r in load_rows(cfg.data)]
+    full = [tokenize_example(tokenizer, r["messages"], sys.maxsize) for r in load_rows(cfg.data)]
+    data = [{k: v[-cfg.max_length:] for k, v in row.items()} for row in full]
+    cut = cut_rows([len(row["input_ids"]) for row in full], cfg.max_length)
+    if cut["cut"]:
+        print(f"sft: {cut['cut']} of {cut['rows']} rows are longer than max_length {cfg.max_length} tokens "
+              f"(the longest {cut['longest']}): their prompts lose their first tokens", file=sys.stderr)
     folder, resume = _checkpoints(cfg)
     # transformers 5.2x renamed gradient_checkpointing to activation_checkpointing (the old name warns).
     fields = {f.name for f in dataclasses.fields(TrainingArguments)}
@@ -281,6 +294,7 @@ def train(cfg: SFTConfig) -> str:
     out_dir = os.path.join(cfg.output, "adapter" if cfg.lora else "model")
     model.save_pretrained(out_dir)
     tokenizer.save_pretrained(out_dir)
+    write_text_atomic(os.path.join(cfg.output, ROWS_FILE), json.dumps(cut))
     if cfg.lora and cfg.modules_to_save:
         split_modules_to_save(out_dir, cfg.model, os.path.join(cfg.output, "base"), tokenizer)
     if cfg.lora and cfg.merge:

@@ -205,6 +205,7 @@ def test_sft_replays_the_same_backbone_rows_for_every_variant(tmp_path, traces, 
     import shutil
 
     from llawco import backbone, pipeline, stages
+    from llawco.sft import ROWS_FILE
 
     bb = tmp_path / "bb"
     shutil.copytree(tiny_model, bb / "model")
@@ -223,6 +224,12 @@ def test_sft_replays_the_same_backbone_rows_for_every_variant(tmp_path, traces, 
         assert rows[:len(own)] == own and len(rows) == len(own) + 12
         mixed[name] = rows[len(own):]
         assert all(r in imitation for r in mixed[name])
+        # The ablation's report reads how many of the rows max_length cut from where the model was trained.
+        assert pipeline.played_model_dir(cfg) == pipeline.sft_dir(cfg)
+        with open(os.path.join(pipeline.sft_dir(cfg), ROWS_FILE)) as f:
+            assert json.load(f)["rows"] == len(rows)
+    assert pipeline.played_model_dir({**cfg, "sft": None}) == str(bb)
+    assert pipeline.played_model_dir({**cfg, "student": "population"}) is None
     assert mixed["full"] == mixed["no_filter"]  # drawn with the SFT seed, not from the variant's data
     cfg = pipeline.validate_pipeline_config({**base, "run_dir": str(tmp_path / "full")})
     assert pipeline.run(cfg, ("sft",))["sft"] == "skipped"
@@ -444,6 +451,8 @@ def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
          "sft": {"max_steps": 3, "batch_size": 4, "max_length": 768}}).model_dump()
     assert cfg["sft"]["prompt_loss_weight"] == 0.5  # the backbone's defaults under what is given
     model = backbone.build(cfg, traces, str(tmp_path / "bb"))
+    rows = json.loads((tmp_path / "bb" / "training_rows.json").read_text())
+    assert rows["rows"] == 24 and rows["max_length"] == 768 and 0 <= rows["cut"] <= 24
     evaluate = {"name": "bb", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
                 "agents": [{"planner": "react", "backend": "m", "options": {"constrained": True, "answers": "texts"}},
                            {"planner": "heuristic"}],
@@ -550,3 +559,16 @@ def test_a_written_out_message_is_answered_by_its_text():
         assert stages.answer_of(waited, answers) is None
     assert stages.answer_of(picked, "letters") == "B"
     assert stages.answer_of(picked, "texts") == "explore current room <Office> (4000)"
+
+
+def test_the_report_says_how_many_training_rows_max_length_cut():
+    """Prompts longer than SFT's max_length lose their first tokens in training but not in evaluation:
+    the report says so for every trained row."""
+    from llawco.ablate import report_markdown
+
+    cut = {"rows": 8, "cut": 2, "longest": 900, "max_length": 768}
+    md = report_markdown("q", "| a |", {"thoughts": {"full": {"answers": 3, "truncated": 0, "citing": 3,
+                                                              "training_rows": cut},
+                                                     "population": {"answers": 0}}})
+    assert "| full | 3 | 0 | 3 | 2 of 8 (longest 900, max_length 768) |" in md
+    assert "| population | 0 | — | — | — |" in md

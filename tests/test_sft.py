@@ -146,3 +146,25 @@ def test_missing_model_and_foreign_adapter_are_named(tmp_path, tiny_model, data)
     (other / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match=rf"adapter '{adapter}' was trained for base model '{tiny_model}', not for '{other}'"):
         HFBackend(str(other), adapter=adapter)
+
+
+def test_rows_longer_than_max_length_are_counted_beside_the_model(tmp_path, tiny_model, capsys):
+    from transformers import AutoTokenizer
+
+    from llawco.sft import ROWS_FILE, tokenize_example
+
+    long_row = {"messages": [{"role": "user", "content": "go to the kitchen and look " * 20},
+                             {"role": "assistant", "content": "Action: A"}]}
+    path = tmp_path / "sft.jsonl"
+    path.write_text("\n".join(json.dumps(r) for r in [ROW] * 6 + [long_row] * 2) + "\n")
+    tok = AutoTokenizer.from_pretrained(tiny_model)
+    short, long = (len(tokenize_example(tok, r["messages"], 10**6)["input_ids"]) for r in (ROW, long_row))
+    assert short < 48 < long
+    train(SFTConfig(model=tiny_model, data=str(path), output=str(tmp_path / "out"), max_steps=1, batch_size=4,
+                    max_length=48, lora=False))
+    assert json.loads((tmp_path / "out" / ROWS_FILE).read_text()) == {"rows": 8, "cut": 2, "longest": long,
+                                                                        "max_length": 48}
+    assert "2 of 8 rows are longer than max_length 48 tokens" in capsys.readouterr().err
+    # What is cut is the prompt's start: the answer is kept whole.
+    full, cut = (tokenize_example(tok, long_row["messages"], n) for n in (10**6, 48))
+    assert cut["input_ids"] == full["input_ids"][-48:] and cut["labels"] == full["labels"][-48:]
