@@ -18,7 +18,7 @@ from jaxworld.files import write_text_atomic
 BEGIN, END = "<!-- cpu_study:begin -->", "<!-- cpu_study:end -->"
 # (file, heading) in the order the block shows them
 PARTS = (("ablations.md", "Measured: every row trained and played on the same test episodes"),
-         ("quick/ablations.md", "Measured, the quick study (the smoke run: four rows, 48 test episodes)"),
+         ("quick/ablations.md", "Measured, the quick study (the smoke run: four rows, 32 test episodes)"),
          ("ceiling.md", "Ceiling on the same test episodes (idealised imitation, nothing trained)"),
          ("ceiling_train.md", "Ceiling on the train episodes the study was tuned on"))
 
