@@ -123,7 +123,7 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
 
 def cut_rows(lengths: list[int], max_length: int) -> dict:
     """How many training rows were longer than `max_length` tokens, so that their prompts lost their first
-    tokens (the answer is kept; an evaluation sees the whole prompt): `rows`, `cut`, `longest`."""
+    tokens (a row keeps its end, the answer; an evaluation sees the whole prompt): `rows`, `cut`, `longest`."""
     return {"rows": len(lengths), "cut": sum(n > max_length for n in lengths), "longest": max(lengths, default=0),
             "max_length": max_length}
 
