@@ -64,9 +64,8 @@ def push(state: T.State, sender: jax.Array, params: T.Params, when: jax.Array | 
     """Append the sender's pending message to the episode's ring buffer and deliver it, if `when`.
 
     It reaches `heard_by` (bool[A]), by default :func:`receivers` now, and is stamped with `frame`, by
-    default the state's. When `when` is false nothing
-    changes: the writes go to an out-of-range slot, which the scatters drop, so that under `vmap` the
-    buffer is not selected whole.
+    default the state's. When `when` is false nothing changes: the writes go to an out-of-range slot,
+    which the scatters drop, so that under `vmap` the buffer is not selected whole.
     """
     when = jnp.asarray(when, bool)
     slot = jnp.where(when, state.msg_count % params.message_capacity, params.message_capacity)

@@ -105,7 +105,8 @@ class SFTConfig(SFTSettings):
 
 
 def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
-    """input_ids and labels with everything but the assistant's answer (and its end token) masked."""
+    """input_ids and labels with everything but the assistant's answer (and its end token) masked, cut to
+    their last `max_length` tokens; `length`, the row's length before the cut."""
     enc = tokenizer.apply_chat_template(messages, tokenize=True, return_dict=True,
                                         return_assistant_tokens_mask=True)
     ids = list(enc["input_ids"])
@@ -118,7 +119,7 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
     if not any(mask):
         raise ValueError("the loss mask is empty: the chat template marks no assistant tokens")
     labels = [t if m else IGNORE for t, m in zip(ids, mask)]
-    return {"input_ids": ids[-max_length:], "labels": labels[-max_length:]}
+    return {"input_ids": ids[-max_length:], "labels": labels[-max_length:], "length": len(ids)}
 
 
 def cut_rows(lengths: list[int], max_length: int) -> dict:
@@ -255,9 +256,8 @@ def train(cfg: SFTConfig) -> str:
         model = get_peft_model(model, LoraConfig(
             r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout, target_modules=list(cfg.target_modules),
             modules_to_save=list(cfg.modules_to_save) or None, task_type="CAUSAL_LM"))
-    full = [tokenize_example(tokenizer, r["messages"], sys.maxsize) for r in load_rows(cfg.data)]
-    data = [{k: v[-cfg.max_length:] for k, v in row.items()} for row in full]
-    cut = cut_rows([len(row["input_ids"]) for row in full], cfg.max_length)
+    data = [tokenize_example(tokenizer, r["messages"], cfg.max_length) for r in load_rows(cfg.data)]
+    cut = cut_rows([row.pop("length") for row in data], cfg.max_length)
     if cut["cut"]:
         print(f"sft: {cut['cut']} of {cut['rows']} rows are longer than max_length {cfg.max_length} tokens "
               f"(the longest {cut['longest']}): their prompts lose their first tokens", file=sys.stderr)
