@@ -2,6 +2,7 @@
 
     python benchmarks/law_planner_throughput.py                       # a random model of the backbone's shape
     python benchmarks/law_planner_throughput.py --model runs/llawco/cpu_study/backbone/model --batches 16,32,64
+    python benchmarks/law_planner_throughput.py --thought observed --decoding score --batches 16
 
 A decision is one request as the study's evaluation sends it: the `compact` observation of a real test
 state (JAX rollout), the law prompt with five of the rules analyst's laws, the planner options of
@@ -10,6 +11,9 @@ state (JAX rollout), the law prompt with five of the rules analyst's laws, the p
 (`allowed_decoding: greedy`). Random weights seldom end the thought early, so their rate is a lower bound
 for a trained backbone. Each batch runs three backends side by side in one process: the default (the
 shared prompt prefix run once, a static KV cache), whole prompts, and a dynamic KV cache.
+`--thought observed` makes the thought one of the prompt's laws with its observed fact, chosen with the
+action among about 50 answers (`thought_decoding: observed`), and `--decoding score` scores each answer
+whole instead of walking their prefix tree.
 Goal (the law-study issue): >= 50 decisions/s at batch 64. Prints a table and writes JSON under
 benchmarks/results/.
 """
@@ -39,7 +43,7 @@ def study_planner_options() -> dict:
     return dict(seat.get("options", {}))
 
 
-def law_requests(n: int, max_tokens: int, laws: int = 5):
+def law_requests(n: int, max_tokens: int, laws: int = 5, thought: str = "free"):
     """`n` law-planner requests (with their menus) on real compact observations of test episodes, taken
     at several decision rounds of a heuristic team so that states vary."""
     import jax
@@ -62,7 +66,7 @@ def law_requests(n: int, max_tokens: int, laws: int = 5):
     law_set = [Law(name, text) for name, text in list(RULE_LAWS.values())[:laws]]
     # The study's planner options (its fixed messages among them): without them a menu's open message
     # would make the request free text, and no action would be decoded on the menu.
-    planner = LLawCoPlanner(law_set=law_set, **study_planner_options(),
+    planner = LLawCoPlanner(law_set=law_set, **study_planner_options(), thought_decoding=thought,
                             sampling=Sampling(temperature=0.0, max_tokens=max_tokens))
     out = []
     while len(out) < n:
@@ -78,10 +82,10 @@ def run(args) -> dict:
     from agents.tiny_model import make_tiny_model
 
     batches = [int(b) for b in args.batches.split(",")]
-    requests = law_requests(max(batches), args.max_tokens)
+    requests = law_requests(max(batches), args.max_tokens, thought=args.thought)
     with tempfile.TemporaryDirectory() as tmp:
         model = args.model or make_tiny_model(os.path.join(tmp, "model"), episodes=8, rounds=8)
-        spec = {"type": "hf", "model": model, "batch_size": max(batches), "allowed_decoding": "greedy"}
+        spec = {"type": "hf", "model": model, "batch_size": max(batches), "allowed_decoding": args.decoding}
         # The default (prefix shared, static cache) beside whole prompts and beside a dynamic cache.
         backends = build_backends({"shared": spec, "whole": {**spec, "share_prefix": False},
                                    "dynamic": {**spec, "kv_cache": "dynamic"}})
@@ -101,12 +105,15 @@ def run(args) -> dict:
                   f"dynamic cache {rate['dynamic']:.1f}", file=sys.stderr)
     return {"date": time.strftime("%Y-%m-%d"), "device": f"{platform.processor() or platform.machine()} CPU",
             "cpus": os.cpu_count(), "model": args.model or "random weights, backbone shape (128 x 4)",
-            "max_tokens": args.max_tokens, "rows": rows, "goal": {"batch": 64, "decisions_per_s": 50}}
+            "max_tokens": args.max_tokens, "thought": args.thought, "decoding": args.decoding,
+            "answers": sum(len(r.allowed) for r in requests) / len(requests), "rows": rows, "goal": {"batch": 64, "decisions_per_s": 50}}
 
 
 def table(result: dict) -> str:
-    lines = [f"Law planner on {result['model']}, {result['device']} ({result['cpus']} cores); thought of at most "
-             f"{result['max_tokens']} tokens, action decoded on the menu", "",
+    thought = (f"thought of at most {result['max_tokens']} tokens, action decoded on the menu"
+               if result["thought"] == "free" else "thought and action chosen together")
+    lines = [f"Law planner on {result['model']}, {result['device']} ({result['cpus']} cores); {thought} "
+             f"({result['answers']:.1f} answers a decision, `allowed_decoding: {result['decoding']}`)", "",
              "| batch | prompt tokens | shared prefix tokens | new tokens | decisions/s | whole prompts | ratio "
              "| dynamic cache | ratio |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -123,6 +130,8 @@ def main(argv=None) -> int:
     ap.add_argument("--batches", default="16,32,64")
     ap.add_argument("--max-tokens", type=int, default=24)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--thought", choices=("free", "observed"), default="free", help="the planner's thought_decoding")
+    ap.add_argument("--decoding", choices=("greedy", "score"), default="greedy", help="the backend's allowed_decoding")
     ap.add_argument("--json", default=os.path.join(os.path.dirname(__file__), "results", "law_planner_throughput.json"))
     args = ap.parse_args(argv)
     result = run(args)

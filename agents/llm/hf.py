@@ -35,6 +35,9 @@ from agents.llm.base import BackendError, Request, Response
 
 # Below this many shared tokens a batch is run whole: the extra pass over the prefix saves too little.
 MIN_SHARED_PREFIX = 16
+# Scoring runs a group of prompts with all their answers at once: at most this many (query, key) pairs of
+# attention per head, so that its masks and weights stay within a few hundred MB.
+SCORE_ATTENTION_CELLS = 1 << 25
 # How allowed answers are decoded (see the module's docstring).
 ALLOWED_DECODINGS = ("score", "greedy", "sample")
 # Answers whose tokens are kept (a menu's options and fixed messages); the memo is emptied when full.
@@ -75,6 +78,14 @@ def _static_cache_class():
     except ImportError:
         return None
     return StaticCache if hasattr(StaticLayer(max_cache_len=1), "cumulative_length") else None
+
+
+def _copyable(cache) -> bool:
+    """Whether a dynamic cache's rows can be copied into a new one: plain layers (keys and values of every
+    position so far), not sliding windows."""
+    from transformers.cache_utils import DynamicLayer
+
+    return cache is not None and all(type(layer) is DynamicLayer for layer in cache.layers)
 
 
 class _Decoding:
@@ -366,13 +377,14 @@ class HFBackend:
         return ids.to(self.device), mask.to(self.device)
 
     @torch.no_grad()
-    def _start(self, prompts: list[list[int]], room: int) -> _Decoding:
+    def _start(self, prompts: list[list[int]], room: int, dynamic: bool = False) -> _Decoding:
         """The decoding state to start a loop on a batch that will feed at most `room` tokens per row.
         When the rows share a long prefix (the system prompt and the laws of a law planner's batch), it is
         run once and its cache repeated for every row; each row's rest follows it, left padded, so the pads
         sit between the prefix and the rest, masked out, and positions continue the prefix. Without a
         shared prefix: the whole prompts left padded. The cache is static unless `kv_cache: dynamic`, or
-        this transformers or this model does not suit one (`_usable_static_cache`)."""
+        this transformers or this model does not suit one (`_usable_static_cache`), or `dynamic` asks for
+        a dynamic one (its rows can then be copied out, see `_choose`)."""
         n = len(prompts)
         shared = _shared_prefix(prompts) if self.share_prefix and n > 1 else 0
         if shared < MIN_SHARED_PREFIX:
@@ -383,7 +395,7 @@ class HFBackend:
         if shared:
             head = self.model(input_ids=torch.tensor([prompts[0][:shared]], dtype=torch.long, device=self.device),
                               use_cache=True, logits_to_keep=1).cache
-        if self._static_cache is None:
+        if self._static_cache is None or dynamic:
             return self._dynamic(n, shared, head, ids, rest)
         cache = self._static_cache(config=self.model.config, max_cache_len=width + room)
         mask = torch.zeros((n, width + room), dtype=torch.long, device=self.device)
@@ -551,30 +563,106 @@ class HFBackend:
     def _choose(self, prompts: list[list[int]], allowed: list[Sequence[str]],
                 spaces: list[str]) -> list[tuple[str, int]]:
         """For each prompt, the allowed answer with the highest log-likelihood after it (ties: the first),
-        with its token count. Every (prompt, answer) pair is one row; rows of all requests share batches."""
-        rows = []  # (request, answer index, prompt, answer tokens)
-        for q, (prompt, answers) in enumerate(zip(prompts, allowed)):
-            for j, toks in enumerate(self._answer_tokens(answers, spaces[q])):
-                rows.append((q, j, prompt, toks))
-        scores = [[0.0] * len(a) for a in allowed]
-        lengths = [[0] * len(a) for a in allowed]
-        order = sorted(range(len(rows)), key=lambda r: len(rows[r][2]) + len(rows[r][3]))
-        for lo in range(0, len(order), self.batch_size):
-            chunk = [rows[r] for r in order[lo: lo + self.batch_size]]
-            seqs = [p + a for _, _, p, a in chunk]
+        with its token count. A group's prompts run once, into a dynamic KV cache (`_start`: the shared prefix
+        once too); then each prompt's answers run together in one sequence after it, each answer seeing the
+        prompt and its own earlier tokens only (`_score_after`). The prompt is the longer part: a law planner
+        choosing among ~50 thought-and-action answers after a ~600-token prompt ran it 50 times whole."""
+        out: list[tuple[str, int] | None] = [None] * len(prompts)
+        order = sorted(range(len(prompts)), key=lambda q: len(prompts[q]))
+        options = {q: self._answer_tokens(allowed[q], spaces[q]) for q in order}
+        for group in self._score_groups(order, prompts, options):
+            group_options = [options[q] for q in group]
+            decoding = self._start([prompts[q] for q in group], room=0, dynamic=True)
+            first = torch.log_softmax(decoding.logits(), -1)  # each prompt's next token: an answer's first
+            if _copyable(decoding.cache):
+                scores = self._score_after(decoding, first, group_options)
+            else:
+                scores = self._score_whole([prompts[q] for q in group], group_options)
+            for r, q in enumerate(group):
+                best = max(range(len(options[q])), key=lambda j: (scores[r][j], -j))
+                out[q] = (allowed[q][best], len(options[q][best]))
+        return out
+
+    def _score_groups(self, order: list[int], prompts: list[list[int]], options: dict[int, list[list[int]]]):
+        """`order` cut into groups of at most `batch_size` prompts whose attention over the prompt and all
+        its answers (`_score_after`) stays within SCORE_ATTENTION_CELLS."""
+        group: list[int] = []
+        for q in order:
+            new = sum(len(o) - 1 for o in options[q])
+            cells = (len(group) + 1) * max([new] + [sum(len(o) - 1 for o in options[g]) for g in group]) \
+                * (len(prompts[q]) + new)
+            if group and (len(group) >= self.batch_size or cells > SCORE_ATTENTION_CELLS):
+                yield group
+                group = []
+            group.append(q)
+        if group:
+            yield group
+
+    def _score_after(self, decoding: _Decoding, first: torch.Tensor,
+                     options: list[list[list[int]]]) -> list[list[float]]:
+        """Each answer's summed log-likelihood after its row of `decoding`, whose prompts have been run
+        (`first`: their next-token log-probabilities). An answer's first token is scored from `first`; all
+        but the last token of every answer of a row are fed in one sequence after its prompt, with a mask
+        by which each token sees the prompt and the tokens of its own answer before it, and positions that
+        continue the prompt in each answer. The cache is used once: the fed tokens are appended to it."""
+        n, width = decoding.mask.shape
+        spans = [[] for _ in range(n)]  # (start in the row's fed sequence, answer tokens) per answer
+        fed = [[] for _ in range(n)]
+        for r, row in enumerate(options):
+            for toks in row:
+                spans[r].append(len(fed[r]))
+                fed[r].extend(toks[:-1])
+        scores = [[float(first[r, o[0]]) for o in row] for r, row in enumerate(options)]
+        length = max(len(f) for f in fed)
+        if length == 0:
+            return scores
+        ids = torch.full((n, length), self.tokenizer.pad_token_id, dtype=torch.long)
+        offset = torch.zeros((n, length), dtype=torch.long)  # a fed token's place in its answer
+        answer = torch.full((n, length), -1, dtype=torch.long)  # which answer a fed token belongs to
+        for r, row in enumerate(options):
+            for j, (start, toks) in enumerate(zip(spans[r], row)):
+                k = len(toks) - 1
+                ids[r, start: start + k] = torch.tensor(toks[:-1], dtype=torch.long)
+                offset[r, start: start + k] = torch.arange(k)
+                answer[r, start: start + k] = j
+        same = (answer[:, :, None] == answer[:, None, :]) & (answer[:, :, None] >= 0)
+        causal = torch.ones((length, length), dtype=torch.bool).tril()
+        sees = torch.cat([decoding.mask.bool()[:, None, :].expand(n, length, width).cpu(), same & causal], -1)
+        sees[:, :, width:] |= ~(answer[:, :, None] >= 0) & torch.eye(length, dtype=torch.bool)  # pads see themselves
+        dtype = next(self.model.parameters()).dtype
+        mask = torch.zeros(sees.shape, dtype=dtype).masked_fill_(~sees, torch.finfo(dtype).min)[:, None]
+        position = decoding.position[:, -1:].cpu() + 1 + offset
+        logits = self.model(input_ids=ids.to(self.device), attention_mask=mask.to(self.device),
+                            position_ids=position.to(self.device), cache=decoding.cache, use_cache=True).logits
+        logp = torch.log_softmax(logits.float(), -1).cpu()
+        rows, places, targets, owners = [], [], [], []
+        for r, row in enumerate(options):
+            for j, (start, toks) in enumerate(zip(spans[r], row)):
+                for k in range(len(toks) - 1):
+                    rows.append(r), places.append(start + k), targets.append(toks[k + 1]), owners.append((r, j))
+        picked = logp[torch.tensor(rows), torch.tensor(places), torch.tensor(targets)].tolist()
+        for (r, j), v in zip(owners, picked):
+            scores[r][j] += v
+        return scores
+
+    def _score_whole(self, prompts: list[list[int]], options: list[list[list[int]]]) -> list[list[float]]:
+        """`_score_after` for models whose cache layers cannot be copied row by row (sliding windows):
+        every (prompt, answer) pair run whole, right padded, `batch_size` pairs at a time."""
+        pairs = [(r, j) for r in range(len(options)) for j in range(len(options[r]))]
+        scores = [[0.0] * len(o) for o in options]
+        for lo in range(0, len(pairs), self.batch_size):
+            part = pairs[lo: lo + self.batch_size]
+            seqs = [prompts[r] + options[r][j] for r, j in part]
             width = max(len(s) for s in seqs)
             ids = torch.full((len(seqs), width), self.tokenizer.pad_token_id, dtype=torch.long)
             mask = torch.zeros_like(ids)
             for row, s in enumerate(seqs):  # right padding: positions of the prompt stay aligned
                 ids[row, : len(s)] = torch.tensor(s)
                 mask[row, : len(s)] = 1
-            logp = torch.log_softmax(self.model(input_ids=ids, attention_mask=mask).logits.float(), -1)
-            for row, (q, j, p, a) in enumerate(chunk):
+            logp = torch.log_softmax(self.model(input_ids=ids.to(self.device), attention_mask=mask.to(self.device))
+                                     .logits.float(), -1).cpu()
+            for row, (r, j) in enumerate(part):
+                p, a = prompts[r], options[r][j]
                 positions = torch.arange(len(p) - 1, len(p) - 1 + len(a))
-                scores[q][j] = float(logp[row, positions, torch.tensor(a)].sum())
-                lengths[q][j] = len(a)
-        out = []
-        for q, answers in enumerate(allowed):
-            best = max(range(len(answers)), key=lambda j: (scores[q][j], -j))
-            out.append((answers[best], lengths[q][best]))
-        return out
+                scores[r][j] = float(logp[row, positions, torch.tensor(a)].sum())
+        return scores
