@@ -78,17 +78,23 @@ def test_allowed_answers_scored_match_an_exhaustive_search(hf):
 
 @pytest.mark.parametrize("share", [True, False])
 def test_answers_scored_over_the_prompts_cache_equal_whole_sequences(tiny_model, share):
-    """Scoring runs each prompt once and then only the answers' tokens over copies of its cache rows: the
-    scores equal those of every (prompt, answer) run whole, for answers of one token and of many, prompts
-    of different lengths, with the shared prefix of a law planner's batch run once or not."""
+    """Scoring runs each prompt once and then the prefix tree of its answers' tokens after it: the scores
+    equal those of every (prompt, answer) run whole, for answers of one token and of many, answers that
+    share a thought or are a prefix of another, prompts of different lengths, with the shared prefix of a
+    law planner's batch run once or not."""
     import torch
+
+    from agents.llm import hf as hf_module
 
     backend = HFBackend(tiny_model, batch_size=3, share_prefix=share)
     head = backend._encode("<|im_start|>system\nYou control one of two household robots working as a team.")
     prompts = [head + backend._encode(f"frame {i * 40}/3000 room" + " <Kitchen>" * i) for i in range(4)]
     answers = ("A", "Prioritize Containers | holding 1 target\nAction: go grasp container <box> (4)",
-               "explore current room <Office> (1000)", "Remember Explored Rooms | here part\nAction: go to <Bedroom> (3)")
-    options = [backend._answer_tokens(answers[: 2 + i % 3], " ") for i in range(4)]
+               "explore current room <Office> (1000)", "Remember Explored Rooms | here part\nAction: go to <Bedroom> (3)",
+               "Prioritize Containers | holding 1 target\nAction: explore current room <Office> (1000)",
+               "Remember Explored Rooms | here part\nAction: go to <Bedroom>")
+    menus = [answers if i == 3 else answers[: 2 + i % 3] for i in range(4)]
+    options = [backend._answer_tokens(m, " ") for m in menus]
     assert min(len(o) for opts in options for o in opts) == 1 < max(len(o) for opts in options for o in opts)
     with torch.no_grad():
         decoding = backend._start(prompts, room=0, dynamic=True)
@@ -97,7 +103,9 @@ def test_answers_scored_over_the_prompts_cache_equal_whole_sequences(tiny_model,
         whole = backend._score_whole(prompts, options)
     for a, w in zip(after, whole):
         torch.testing.assert_close(torch.tensor(a), torch.tensor(w), atol=1e-3, rtol=1e-4)
-    chosen = backend._choose(prompts, [answers[: 2 + i % 3] for i in range(4)], [" "] * 4)
+    tree = hf_module._AnswerTree(options[3])
+    assert len(tree.tokens) < sum(len(o) - 1 for o in options[3])  # shared thoughts are fed once
+    chosen = backend._choose(prompts, menus, [" "] * 4)
     assert [c for c, _ in chosen] == [answers[max(range(len(w)), key=lambda j: (w[j], -j))] for w in whole]
     assert [n for _, n in chosen] == [len(backend._answer_tokens([c], " ")[0]) for c, _ in chosen]
 

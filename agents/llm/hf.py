@@ -5,7 +5,8 @@
   sampled row draws from its own `torch.Generator` seeded by the request, so an answer does not depend on
   which other requests share its batch.
 - `allowed` answers are scored by log-likelihood (sum over the answer's tokens) and the best is returned:
-  no parse failure is possible. `allowed_decoding: greedy` instead decodes greedily through the prefix tree
+  no parse failure is possible. The prompt runs once; the prefix tree of its answers' tokens is then fed
+  once after it, with a mask that keeps each answer to its own tokens. `allowed_decoding: greedy` instead decodes greedily through the prefix tree
   of the allowed answers (what vLLM's `choice` does): one short batched decode, stopping as soon as one
   answer is left, and no bias towards short answers from an uncertain model. `allowed_decoding: sample`
   walks the same tree but draws each step from the request's temperature / top_p, restricted to the tokens
@@ -86,6 +87,30 @@ def _copyable(cache) -> bool:
     from transformers.cache_utils import DynamicLayer
 
     return cache is not None and all(type(layer) is DynamicLayer for layer in cache.layers)
+
+
+class _AnswerTree:
+    """The prefix tree of one prompt's answers, as `HFBackend._score_after` feeds it: the nodes that have
+    children, each once (`tokens`, parents before children), with its parent's index among them (-1 for an
+    answer's first token) and its depth; and for each answer, the nodes that predict its second token on
+    (`paths`)."""
+
+    def __init__(self, answers: list[list[int]]):
+        self.tokens: list[int] = []
+        self.parents: list[int] = []
+        self.depths: list[int] = []
+        self.paths: list[list[int]] = []
+        index: dict[tuple[int, int], int] = {}  # (parent node, token) -> node
+        for toks in answers:
+            node, path = -1, []
+            for k, tok in enumerate(toks[:-1]):
+                key = (node, tok)
+                if key not in index:
+                    index[key] = len(self.tokens)
+                    self.tokens.append(tok), self.parents.append(node), self.depths.append(k)
+                node = index[key]
+                path.append(node)
+            self.paths.append(path)
 
 
 class _Decoding:
@@ -564,18 +589,20 @@ class HFBackend:
                 spaces: list[str]) -> list[tuple[str, int]]:
         """For each prompt, the allowed answer with the highest log-likelihood after it (ties: the first),
         with its token count. A group's prompts run once, into a dynamic KV cache (`_start`: the shared prefix
-        once too); then each prompt's answers run together in one sequence after it, each answer seeing the
-        prompt and its own earlier tokens only (`_score_after`). The prompt is the longer part: a law planner
-        choosing among ~50 thought-and-action answers after a ~600-token prompt ran it 50 times whole."""
+        once too); then the prefix tree of each prompt's answers runs in one sequence after it, each token
+        seeing the prompt and its own answer's earlier tokens only (`_score_after`). The prompt is the longer
+        part: a law planner choosing among ~43 thought-and-action answers after a ~620-token prompt ran it
+        43 times whole."""
         out: list[tuple[str, int] | None] = [None] * len(prompts)
         order = sorted(range(len(prompts)), key=lambda q: len(prompts[q]))
         options = {q: self._answer_tokens(allowed[q], spaces[q]) for q in order}
-        for group in self._score_groups(order, prompts, options):
+        trees = {q: _AnswerTree(options[q]) for q in order}
+        for group in self._score_groups(order, prompts, {q: len(t.tokens) for q, t in trees.items()}):
             group_options = [options[q] for q in group]
             decoding = self._start([prompts[q] for q in group], room=0, dynamic=True)
             first = torch.log_softmax(decoding.logits(), -1)  # each prompt's next token: an answer's first
             if _copyable(decoding.cache):
-                scores = self._score_after(decoding, first, group_options)
+                scores = self._score_after(decoding, first, group_options, [trees[q] for q in group])
             else:
                 scores = self._score_whole([prompts[q] for q in group], group_options)
             for r, q in enumerate(group):
@@ -583,14 +610,13 @@ class HFBackend:
                 out[q] = (allowed[q][best], len(options[q][best]))
         return out
 
-    def _score_groups(self, order: list[int], prompts: list[list[int]], options: dict[int, list[list[int]]]):
-        """`order` cut into groups of at most `batch_size` prompts whose attention over the prompt and all
-        its answers (`_score_after`) stays within SCORE_ATTENTION_CELLS."""
+    def _score_groups(self, order: list[int], prompts: list[list[int]], fed: dict[int, int]):
+        """`order` (by prompt length) cut into groups of at most `batch_size` prompts whose attention over
+        the prompts and the `fed` tokens of their answers (`_score_after`) stays within SCORE_ATTENTION_CELLS."""
         group: list[int] = []
         for q in order:
-            new = sum(len(o) - 1 for o in options[q])
-            cells = (len(group) + 1) * max([new] + [sum(len(o) - 1 for o in options[g]) for g in group]) \
-                * (len(prompts[q]) + new)
+            new = max([fed[q]] + [fed[g] for g in group])
+            cells = (len(group) + 1) * new * (len(prompts[q]) + new)
             if group and (len(group) >= self.batch_size or cells > SCORE_ATTENTION_CELLS):
                 yield group
                 group = []
@@ -598,51 +624,53 @@ class HFBackend:
         if group:
             yield group
 
-    def _score_after(self, decoding: _Decoding, first: torch.Tensor,
-                     options: list[list[list[int]]]) -> list[list[float]]:
+    def _score_after(self, decoding: _Decoding, first: torch.Tensor, options: list[list[list[int]]],
+                     trees: list["_AnswerTree"] | None = None) -> list[list[float]]:
         """Each answer's summed log-likelihood after its row of `decoding`, whose prompts have been run
-        (`first`: their next-token log-probabilities). An answer's first token is scored from `first`; all
-        but the last token of every answer of a row are fed in one sequence after its prompt, with a mask
-        by which each token sees the prompt and the tokens of its own answer before it, and positions that
-        continue the prompt in each answer. The cache is used once: the fed tokens are appended to it."""
+        (`first`: their next-token log-probabilities). A row's answers form a prefix tree of tokens: an
+        answer's first token is scored from `first`, every later one from the tree node of the tokens before
+        it. The nodes with children are fed once, in one sequence after the prompt, with a mask by which
+        each node sees the prompt and its ancestors, at the position its depth gives: a law planner's
+        answers repeat each thought before every action, and the menu's answers share their first words.
+        The cache is used once: the fed tokens are appended to it."""
         n, width = decoding.mask.shape
-        spans = [[] for _ in range(n)]  # (start in the row's fed sequence, answer tokens) per answer
-        fed = [[] for _ in range(n)]
-        for r, row in enumerate(options):
-            for toks in row:
-                spans[r].append(len(fed[r]))
-                fed[r].extend(toks[:-1])
+        trees = trees or [_AnswerTree(row) for row in options]
         scores = [[float(first[r, o[0]]) for o in row] for r, row in enumerate(options)]
-        length = max(len(f) for f in fed)
+        length = max(len(t.tokens) for t in trees)
         if length == 0:
             return scores
         ids = torch.full((n, length), self.tokenizer.pad_token_id, dtype=torch.long)
-        offset = torch.zeros((n, length), dtype=torch.long)  # a fed token's place in its answer
-        answer = torch.full((n, length), -1, dtype=torch.long)  # which answer a fed token belongs to
-        for r, row in enumerate(options):
-            for j, (start, toks) in enumerate(zip(spans[r], row)):
-                k = len(toks) - 1
-                ids[r, start: start + k] = torch.tensor(toks[:-1], dtype=torch.long)
-                offset[r, start: start + k] = torch.arange(k)
-                answer[r, start: start + k] = j
-        same = (answer[:, :, None] == answer[:, None, :]) & (answer[:, :, None] >= 0)
-        causal = torch.ones((length, length), dtype=torch.bool).tril()
-        sees = torch.cat([decoding.mask.bool()[:, None, :].expand(n, length, width).cpu(), same & causal], -1)
-        sees[:, :, width:] |= ~(answer[:, :, None] >= 0) & torch.eye(length, dtype=torch.bool)  # pads see themselves
+        depth = torch.zeros((n, length), dtype=torch.long)
+        sees = torch.zeros((n, length, width + length), dtype=torch.bool)
+        sees[:, :, :width] = decoding.mask.bool().cpu()[:, None, :]
+        for r, tree in enumerate(trees):
+            m = len(tree.tokens)
+            sees[r, torch.arange(length), width + torch.arange(length)] = True  # itself (pads included)
+            if not m:
+                continue
+            ids[r, :m] = torch.tensor(tree.tokens, dtype=torch.long)
+            depth[r, :m] = torch.tensor(tree.depths, dtype=torch.long)
+            parent, node = torch.tensor(tree.parents, dtype=torch.long), torch.arange(m)
+            up = parent.clone()
+            while bool((up >= 0).any()):  # each node's ancestors, a generation at a time
+                has = up >= 0
+                sees[r, node[has], width + up[has]] = True
+                up[has] = parent[up[has]]
         dtype = next(self.model.parameters()).dtype
         mask = torch.zeros(sees.shape, dtype=dtype).masked_fill_(~sees, torch.finfo(dtype).min)[:, None]
-        position = decoding.position[:, -1:].cpu() + 1 + offset
+        position = decoding.position[:, -1:].cpu() + 1 + depth
         logits = self.model(input_ids=ids.to(self.device), attention_mask=mask.to(self.device),
                             position_ids=position.to(self.device), cache=decoding.cache, use_cache=True).logits
         logp = torch.log_softmax(logits.float(), -1).cpu()
         rows, places, targets, owners = [], [], [], []
-        for r, row in enumerate(options):
-            for j, (start, toks) in enumerate(zip(spans[r], row)):
-                for k in range(len(toks) - 1):
-                    rows.append(r), places.append(start + k), targets.append(toks[k + 1]), owners.append((r, j))
-        picked = logp[torch.tensor(rows), torch.tensor(places), torch.tensor(targets)].tolist()
-        for (r, j), v in zip(owners, picked):
-            scores[r][j] += v
+        for r, tree in enumerate(trees):
+            for j, (path, toks) in enumerate(zip(tree.paths, options[r])):
+                rows.extend([r] * len(path)), places.extend(path), targets.extend(toks[1:])
+                owners.extend([(r, j)] * len(path))
+        if rows:
+            picked = logp[torch.tensor(rows), torch.tensor(places), torch.tensor(targets)].tolist()
+            for (r, j), v in zip(owners, picked):
+                scores[r][j] += v
         return scores
 
     def _score_whole(self, prompts: list[list[int]], options: list[list[list[int]]]) -> list[list[float]]:
