@@ -110,6 +110,32 @@ def test_answers_scored_over_the_prompts_cache_equal_whole_sequences(tiny_model,
     assert [n for _, n in chosen] == [len(backend._answer_tokens([c], " ")[0]) for c, _ in chosen]
 
 
+def test_scoring_takes_the_whole_sequences_where_the_tree_cannot_be_fed(tiny_model, monkeypatch):
+    """Eager attention takes the tree's mask as SDPA does; for an attention that takes no 4-D float mask
+    (flash kernels) every (prompt, answer) pair runs whole, with the same answers."""
+    import types
+
+    from agents.llm import hf as hf_module
+
+    backend = HFBackend(tiny_model, batch_size=4)
+    options = ("go to <Kitchen> (2000)", "go to <Office> (1000)", "explore current room <Office> (1000)", "A")
+    reqs = [chat(f"state {i}: what now?", allowed=options[: 2 + i % 3]) for i in range(5)]
+    sdpa = [r.text for r in backend.generate(reqs)]
+    was = backend.model.config._attn_implementation
+    backend.model.config._attn_implementation = "eager"
+    try:
+        assert [r.text for r in backend.generate(reqs)] == sdpa
+    finally:
+        backend.model.config._attn_implementation = was
+    assert not hf_module._takes_float_masks(types.SimpleNamespace(config=types.SimpleNamespace(
+        _attn_implementation="flash_attention_2")))
+    whole_calls = []
+    original = HFBackend._score_whole
+    monkeypatch.setattr(hf_module, "_takes_float_masks", lambda model: False)
+    monkeypatch.setattr(HFBackend, "_score_whole", lambda self, *a: whole_calls.append(1) or original(self, *a))
+    assert [r.text for r in backend.generate(reqs)] == sdpa and whole_calls
+
+
 def test_greedy_choice_decodes_through_the_answers_prefix_tree(tiny_model):
     import torch
 

@@ -6,9 +6,10 @@
   which other requests share its batch.
 - `allowed` answers are scored by log-likelihood (sum over the answer's tokens) and the best is returned:
   no parse failure is possible. The prompt runs once; the prefix tree of its answers' tokens is then fed
-  once after it, with a mask that keeps each answer to its own tokens. `allowed_decoding: greedy` instead decodes greedily through the prefix tree
-  of the allowed answers (what vLLM's `choice` does): one short batched decode, stopping as soon as one
-  answer is left, and no bias towards short answers from an uncertain model. `allowed_decoding: sample`
+  once after it, with a mask that keeps each answer to its own tokens. `allowed_decoding: greedy` instead
+  decodes greedily through the prefix tree of the allowed answers (what vLLM's `choice` does): one short
+  batched decode, stopping as soon as one answer is left, and no bias towards short answers from an
+  uncertain model. `allowed_decoding: sample`
   walks the same tree but draws each step from the request's temperature / top_p, restricted to the tokens
   that continue an allowed answer (greedy at temperature 0): the model's own distribution over the menu,
   which is what a policy cloned from a mixture of behaviours reproduces (greedy keeps only its mode).
@@ -82,11 +83,17 @@ def _static_cache_class():
 
 
 def _copyable(cache) -> bool:
-    """Whether a dynamic cache's rows can be copied into a new one: plain layers (keys and values of every
-    position so far), not sliding windows."""
+    """Whether answers can be fed after this dynamic cache and see the whole prompt: plain layers, which keep
+    every position (a sliding window's would drop the prompt's start)."""
     from transformers.cache_utils import DynamicLayer
 
     return cache is not None and all(type(layer) is DynamicLayer for layer in cache.layers)
+
+
+def _takes_float_masks(model) -> bool:
+    """Whether the model's attention adds a 4-D float mask as given (eager and SDPA attention, the CPU's);
+    flash-attention kernels take padding masks only, so the answers' tree cannot be fed to them."""
+    return getattr(model.config, "_attn_implementation", None) in ("eager", "sdpa")
 
 
 class _AnswerTree:
@@ -409,7 +416,7 @@ class HFBackend:
         sit between the prefix and the rest, masked out, and positions continue the prefix. Without a
         shared prefix: the whole prompts left padded. The cache is static unless `kv_cache: dynamic`, or
         this transformers or this model does not suit one (`_usable_static_cache`), or `dynamic` asks for
-        a dynamic one (its rows can then be copied out, see `_choose`)."""
+        one (scoring appends its answers' tree to it, see `_choose`)."""
         n = len(prompts)
         shared = _shared_prefix(prompts) if self.share_prefix and n > 1 else 0
         if shared < MIN_SHARED_PREFIX:
@@ -601,7 +608,7 @@ class HFBackend:
             group_options = [options[q] for q in group]
             decoding = self._start([prompts[q] for q in group], room=0, dynamic=True)
             first = torch.log_softmax(decoding.logits(), -1)  # each prompt's next token: an answer's first
-            if _copyable(decoding.cache):
+            if _copyable(decoding.cache) and _takes_float_masks(self.model):
                 scores = self._score_after(decoding, first, group_options, [trees[q] for q in group])
             else:
                 scores = self._score_whole([prompts[q] for q in group], group_options)
@@ -612,7 +619,8 @@ class HFBackend:
 
     def _score_groups(self, order: list[int], prompts: list[list[int]], fed: dict[int, int]):
         """`order` (by prompt length) cut into groups of at most `batch_size` prompts whose attention over
-        the prompts and the `fed` tokens of their answers (`_score_after`) stays within SCORE_ATTENTION_CELLS."""
+        the prompts and the `fed` tokens of their answers (`_score_after`) stays within
+        SCORE_ATTENTION_CELLS."""
         group: list[int] = []
         for q in order:
             new = max([fed[q]] + [fed[g] for g in group])
@@ -674,8 +682,9 @@ class HFBackend:
         return scores
 
     def _score_whole(self, prompts: list[list[int]], options: list[list[list[int]]]) -> list[list[float]]:
-        """`_score_after` for models whose cache layers cannot be copied row by row (sliding windows):
-        every (prompt, answer) pair run whole, right padded, `batch_size` pairs at a time."""
+        """`_score_after` for models whose cache is not plain (`_copyable`: sliding windows) or whose
+        attention takes no 4-D float mask (`_takes_float_masks`): every (prompt, answer) pair run whole,
+        right padded, `batch_size` pairs at a time."""
         pairs = [(r, j) for r in range(len(options)) for j in range(len(options[r]))]
         scores = [[0.0] * len(o) for o in options]
         for lo in range(0, len(pairs), self.batch_size):
