@@ -12,8 +12,8 @@ state (JAX rollout), the law prompt with five of the rules analyst's laws, the p
 for a trained backbone. Each batch runs three backends side by side in one process: the default (the
 shared prompt prefix run once, a static KV cache), whole prompts, and a dynamic KV cache.
 `--thought observed` makes the thought one of the prompt's laws with its observed fact, chosen with the
-action among about 50 answers (`thought_decoding: observed`), and `--decoding score` scores each answer
-whole instead of walking their prefix tree.
+action among about 42 answers (`thought_decoding: observed`), and `--decoding score` picks the answer of
+highest summed log-likelihood instead of walking the answers' prefix tree greedily.
 Goal (the law-study issue): >= 50 decisions/s at batch 64. Prints a table and writes JSON under
 benchmarks/results/.
 """
@@ -106,7 +106,8 @@ def run(args) -> dict:
     return {"date": time.strftime("%Y-%m-%d"), "device": f"{platform.processor() or platform.machine()} CPU",
             "cpus": os.cpu_count(), "model": args.model or "random weights, backbone shape (128 x 4)",
             "max_tokens": args.max_tokens, "thought": args.thought, "decoding": args.decoding,
-            "answers": sum(len(r.allowed) for r in requests) / len(requests), "rows": rows, "goal": {"batch": 64, "decisions_per_s": 50}}
+            "answers": sum(len(r.allowed) for r in requests) / len(requests), "rows": rows,
+            "goal": {"batch": 64, "decisions_per_s": 50}}
 
 
 def table(result: dict) -> str:

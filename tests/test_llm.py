@@ -99,7 +99,7 @@ def test_answers_scored_over_the_prompts_cache_equal_whole_sequences(tiny_model,
     with torch.no_grad():
         decoding = backend._start(prompts, room=0, dynamic=True)
         first = torch.log_softmax(decoding.logits(), -1)
-        after = backend._score_after(decoding, first, options)
+        after = backend._score_after(decoding, first, options, [hf_module._AnswerTree(o) for o in options])
         whole = backend._score_whole(prompts, options)
     for a, w in zip(after, whole):
         torch.testing.assert_close(torch.tensor(a), torch.tensor(w), atol=1e-3, rtol=1e-4)

@@ -633,7 +633,7 @@ class HFBackend:
             yield group
 
     def _score_after(self, decoding: _Decoding, first: torch.Tensor, options: list[list[list[int]]],
-                     trees: list["_AnswerTree"] | None = None) -> list[list[float]]:
+                     trees: list["_AnswerTree"]) -> list[list[float]]:
         """Each answer's summed log-likelihood after its row of `decoding`, whose prompts have been run
         (`first`: their next-token log-probabilities). A row's answers form a prefix tree of tokens: an
         answer's first token is scored from `first`, every later one from the tree node of the tokens before
@@ -642,7 +642,6 @@ class HFBackend:
         answers repeat each thought before every action, and the menu's answers share their first words.
         The cache is used once: the fed tokens are appended to it."""
         n, width = decoding.mask.shape
-        trees = trees or [_AnswerTree(row) for row in options]
         scores = [[float(first[r, o[0]]) for o in row] for r, row in enumerate(options)]
         length = max(len(t.tokens) for t in trees)
         if length == 0:
@@ -651,9 +650,9 @@ class HFBackend:
         depth = torch.zeros((n, length), dtype=torch.long)
         sees = torch.zeros((n, length, width + length), dtype=torch.bool)
         sees[:, :, :width] = decoding.mask.bool().cpu()[:, None, :]
+        sees[:, torch.arange(length), width + torch.arange(length)] = True  # itself (pads included)
         for r, tree in enumerate(trees):
             m = len(tree.tokens)
-            sees[r, torch.arange(length), width + torch.arange(length)] = True  # itself (pads included)
             if not m:
                 continue
             ids[r, :m] = torch.tensor(tree.tokens, dtype=torch.long)
