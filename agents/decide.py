@@ -127,7 +127,10 @@ class Decider:
             cmd = Command(skill, int(jax_act.arg0[e, a]), int(jax_act.arg1[e, a]), text)
             menu = prompt = lines = None
             if self.trace_jax_prompts:  # observations for behaviour cloning and the law pipeline
-                menu, lines = build_menu_with_lines(ep, a, allow_message=False)
+                # A JAX seat can talk, so its menu offers the open message, as an LLM seat's that can talk
+                # does: a model cloned from these prompts then never meets a menu line it was not trained
+                # on (without it, every evaluation prompt ended in a line no training prompt had).
+                menu, lines = build_menu_with_lines(ep, a, allow_message=True)
                 prompt = with_lines(render_body(ep, a, self.params, self.style), lines)
             tr.add(DecisionRecord(
                 agent=a, index=tr.count[a], frame=truth.frame[e], planner=self.seat_names[self.seat_of(a)],

@@ -445,3 +445,34 @@ def test_a_population_seat_plays_as_the_rollout_and_traces_its_habits(tmp_path):
         assert any(m.text.startswith("Let us divide") for d in rec.decisions for m in d.received)
     with pytest.raises(ValueError, match="population: unknown habit 'chater'"):
         Harness({**cfg, "agents": [{"planner": "population", "options": {"prevalence": {"chater": 1}}}]}, {})
+
+
+def test_a_jax_seats_traced_prompt_is_the_prompt_a_talking_llm_seat_sees(tmp_path):
+    """Behaviour cloning trains on the JAX seats' traced prompts and evaluates on an LLM seat's: in the same
+    state the two are the same text, the menu's message line included (a cloned model otherwise meets a
+    line at evaluation that no training prompt had)."""
+    jax_cfg = {"name": "jax", "split": "tdw24-test", "episodes": 2, "batch_size": 2, "style": "compact",
+               "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "world": WORLD,
+               "trace_jax_prompts": True, "output": str(tmp_path / "jax")}
+    Harness(jax_cfg, {}).run(progress=False)
+    llm_cfg = config(tmp_path, "react", episodes=2, trace_prompts=True,
+                     agents=[{"planner": "react", "backend": "m", "options": {"messages": ["On my way."]}},
+                             {"planner": "heuristic"}])
+    Harness(llm_cfg, {"m": ScriptedBackend(smart)}).run(progress=False)
+    first = {}
+    for name in ("jax", "react"):
+        for rec in load_records(str(tmp_path / name)):
+            first[name, rec.episode_id] = next(d.prompt for d in rec.decisions if d.agent == 0)
+    for eid in {e for _, e in first}:
+        assert first["jax", eid] == first["react", eid]
+        assert re.search(r"^[A-Z]+\. send a message: <your message>$", first["jax", eid], re.M)
+    # A message a JAX seat sent is answered as written, off the menu's open line (what cloning trains on).
+    from llawco.stages import answer_of
+    pop_cfg = {**jax_cfg, "agents": [{"planner": "population", "options": {"prevalence": {"chatter": 1.0}}},
+                                     {"planner": "heuristic"}], "output": str(tmp_path / "pop")}
+    Harness(pop_cfg, {}).run(progress=False)
+    sent = [d for rec in load_records(str(tmp_path / "pop")) for d in rec.decisions
+            if d.agent == 0 and d.command.skill == "send_message"]
+    assert sent and all(answer_of(d, "texts") == d.choice.text and d.choice.letter is None
+                        and d.choice.text.startswith("send a message: ") and "<your message>" not in d.choice.text
+                        for d in sent)
