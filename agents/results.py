@@ -31,11 +31,20 @@ def config_hash(cfg: dict) -> str:
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def git_revision() -> str | None:
+def git_revision(where: str | None = None) -> str | None:
+    """The commit of the checkout the code runs from (or of `where`), with `-dirty` appended when tracked
+    files differ from it: a result made by uncommitted code must not name a commit as if it were that
+    commit's. Untracked files (run folders, a virtualenv) do not count. None outside a git checkout."""
+    here = where or os.path.dirname(os.path.abspath(__file__))
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=here, capture_output=True, text=True, timeout=5).stdout.strip()
+
     try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
-                              timeout=5).stdout.strip() or None
+        revision = git("rev-parse", "HEAD")
+        if not revision:
+            return None
+        return revision + "-dirty" if git("status", "--porcelain", "--untracked-files=no") else revision
     except (OSError, subprocess.SubprocessError):
         return None
 

@@ -149,3 +149,27 @@ def test_atomic_writes_leave_no_temporary_and_the_usual_permissions(tmp_path):
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # readable as a plain open() makes it
     write_json_atomic(str(tmp_path / "r.json"), {"a": 0.7})
     assert (tmp_path / "r.json").read_text() == '{\n "a": 0.7\n}'
+
+
+def test_a_result_made_by_uncommitted_code_says_so(tmp_path):
+    """The recorded revision is the commit, with `-dirty` once a tracked file differs from it; untracked
+    files (run folders) leave it clean, and outside git there is none."""
+    import subprocess
+
+    from agents.results import git_revision
+
+    def git(*args):
+        return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path,
+                              check=True, capture_output=True, text=True).stdout.strip()
+
+    assert git_revision(str(tmp_path)) is None
+    git("init", "-q")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", "code.py")
+    git("commit", "-q", "-m", "one")
+    head = git("rev-parse", "HEAD")
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "out.json").write_text("{}")
+    assert git_revision(str(tmp_path)) == head
+    (tmp_path / "code.py").write_text("x = 2\n")
+    assert git_revision(str(tmp_path)) == head + "-dirty"
