@@ -335,8 +335,9 @@ def run(cfg: dict, backends=None, progress: bool = True) -> dict:
                   "episodes:\n\n" + markdown(others, {**labels, "full": "LLawCo (Full)"}, asked))
     pngs = plot(main, labels, k_keys, spec["output"])
     extra = studies(cfg, configs, spec["study_queries"], backends)
-    extra["thoughts"] = {}
+    extra["thoughts"], extra["behaviour"] = {}, {}
     for key, (_, vcfg) in configs.items():
+        extra["behaviour"][key] = S.behaviour_counts(pipeline.paths(vcfg)["eval"], vcfg.get("reflect_agents"))
         laws_file = pipeline.inference_laws(vcfg)
         thinks = pipeline.thinks(vcfg) and vcfg.get("student", "model") == "model"
         laws = load_laws(laws_file) if thinks and os.path.exists(laws_file) else None
@@ -370,10 +371,13 @@ MADE_ON = "Made on: "
 
 def config_hash(cfg: dict) -> str:
     """A short hash of the pipeline config's settings, the same in any checkout (paths the config
-    resolved are taken relative to the working directory)."""
+    resolved are taken relative to the working directory). Options added after a committed result, at
+    their defaults, stay out of it, so that the config that made the result still hashes the same."""
     import hashlib
 
     here = os.getcwd() + os.sep
+    if isinstance(cfg.get("backbone"), dict) and cfg["backbone"].get("menu_dropout", 0.0) == 0.0:
+        cfg = {**cfg, "backbone": {k: v for k, v in cfg["backbone"].items() if k != "menu_dropout"}}
 
     def rel(v):
         if isinstance(v, str) and v.startswith(here):
@@ -425,6 +429,14 @@ def report_markdown(name: str, table: str, extra: dict, revision: str | None = N
                   "max_length |", "|---|---|---|---|---|"]
         parts += [f"| {key} | {t['answers']} | {t.get('truncated', '—')} | {t.get('citing', '—')} | "
                   f"{_cut(t.get('training_rows'))} |" for key, t in extra["thoughts"].items()] + [""]
+    if extra.get("behaviour"):
+        parts += ["## What the reflected agents decided, per episode\n",
+                  "A re-explore explores a room the agent had explored before in the episode; a loop is one right "
+                  "after its own explore of that room.\n",
+                  "| Row | " + " | ".join(S.BEHAVIOUR).replace("_", "-") + " |",
+                  "|---|" + "---|" * len(S.BEHAVIOUR)]
+        parts += ["| " + " | ".join([key] + [f"{b['per_episode'][k]:.2f}" for k in S.BEHAVIOUR]) + " |"
+                  for key, b in extra["behaviour"].items()] + [""]
     if "seeds" in extra:
         sd = extra["seeds"]
         parts += ["## Complete runs across seeds\n",

@@ -22,6 +22,7 @@ from agents.config import load_config
 from agents.harness import Harness
 from agents.planners import LLMPlanner
 from jaxworld.config import Section
+from jaxworld.text.menu import letters
 from llawco import stages
 from llawco.sections import RunSection
 from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, RulesAnalyst
@@ -58,6 +59,10 @@ class BackboneConfig(Section):
     # The law-format rows' thoughts follow this rule of the rules analyst (its `room_fact`): give the
     # study's analyst option here too, so that the backbone writes the thoughts SFT will teach.
     room_fact: Literal[ROOM_FACTS] = "left"
+    # The share of rows whose menu loses a drawn number of the options not chosen (the rest relettered in
+    # order), so that how long a menu is no longer tells which kind of answer it gets: a model cloned on the
+    # full menus learns that shortcut and explores a fully seen room again and again (docs/cpu_study).
+    menu_dropout: float = pydantic.Field(0.0, ge=0.0, le=1.0)
     seed: int = 0
     model: ModelShape = ModelShape()
     sft: SFTSettings = SFTSettings(**_BACKBONE_SFT)
@@ -78,17 +83,37 @@ def law_pool(manual_laws: str | None = None) -> list[Law]:
     return pool
 
 
+def drop_options(prompt: str, menu_lines: str, letter: str, rng: random.Random) -> tuple[str, str] | None:
+    """The prompt with a drawn number (1 to all but one) of its menu's options other than `letter`'s
+    removed, the rest relettered in their order; and the chosen option's new letter. None when the prompt
+    does not end with its menu or the menu has fewer than three options."""
+    lines = menu_lines.split("\n")
+    chosen = next((i for i, line in enumerate(lines) if line.startswith(f"{letter}. ")), None)
+    if chosen is None or len(lines) < 3 or not prompt.endswith(menu_lines):
+        return None
+    others = [i for i in range(len(lines)) if i != chosen]
+    dropped = set(rng.sample(others, rng.randint(1, len(others) - 1)))
+    kept = [line.split(". ", 1)[1] for i, line in enumerate(lines) if i not in dropped]
+    new = letters(len(kept))
+    at = sum(1 for i in range(chosen) if i not in dropped)
+    return (prompt[:len(prompt) - len(menu_lines)] + "\n".join(f"{l}. {t}" for l, t in zip(new, kept)), new[at])
+
+
 def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] | None = None,
                    prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0,
-                   law_share: float = 0.0, laws: list[Law] | None = None, room_fact: str = "left") -> list[dict]:
+                   law_share: float = 0.0, laws: list[Law] | None = None, room_fact: str = "left",
+                   menu_dropout: float = 0.0) -> list[dict]:
     """SFT rows (system, user, assistant) from every traced decision with a prompt whose action is on its
     menu: the ReAct prompt and the option chosen; or, for a drawn share `law_share` of the decisions, the
     law planner's prompt with a drawn subset of `laws` and the answer `Thought: <law> | <fact>` then the
     option (when a law of the subset bears on the action; the rules analyst's thought with `room_fact`).
-    At most `max_examples`, drawn with `seed`."""
+    A drawn share `menu_dropout` of the rows shows a shorter menu that still lists the option chosen
+    (drop_options). At most `max_examples`, drawn with `seed`."""
     react = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
     system = react.system()
     rng = random.Random(seed)
+    # Its own stream, drawn only when asked: rows without dropout stay those of the configs before it.
+    dropout_rng = random.Random(f"menu-dropout-{seed}")
     thinker = RulesAnalyst(room_fact=room_fact)
     law_planner = LLawCoPlanner(law_set=laws, answers=answers, prompt_dir=prompt_dir) if laws else None
     rows = []
@@ -99,16 +124,22 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
             answer = stages.answer_of(d, answers)
             if answer is None:
                 continue
-            user, content = react.user_prompt(d.prompt, d.agent), answer
+            prompt = d.prompt
+            if menu_dropout and d.choice.letter and d.menu_lines and dropout_rng.random() < menu_dropout:
+                shorter = drop_options(prompt, d.menu_lines, d.choice.letter, dropout_rng)
+                if shorter is not None:
+                    prompt = shorter[0]
+                    answer = shorter[1] if answers == "letters" else answer
+            user, content = react.user_prompt(prompt, d.agent), answer
             if laws and rng.random() < law_share:
                 # The law that bears on the action, among up to four others, in a drawn order.
-                law = thinker.law_for(d.choice.text, d.prompt, laws)
+                law = thinker.law_for(d.choice.text, prompt, laws)
                 others = [l for l in laws if l is not law]
                 subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
                 if law is not None:
                     subset.insert(rng.randint(0, len(subset)), law)
-                    user = law_planner.user_prompt(d.prompt, d.agent, subset)
-                    content = f"Thought: {thinker.reflect('', d.prompt, d.choice.text, subset)}\nAction: {answer}"
+                    user = law_planner.user_prompt(prompt, d.agent, subset)
+                    content = f"Thought: {thinker.reflect('', prompt, d.choice.text, subset)}\nAction: {answer}"
             rows.append({"episode_id": rec.episode_id, "agent": d.agent,
                          "messages": [{"role": "system", "content": system},
                                       {"role": "user", "content": user},
@@ -133,7 +164,8 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
                            vocab_size=m["vocab_size"], hidden=m["hidden"], layers=m["layers"], seed=cfg["seed"],
                            extra_texts=tuple(law_lines))
     rows = imitation_rows(traces, cfg["answers"], tuple(cfg["agents"]) if cfg["agents"] is not None else None,
-                          prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws, cfg["room_fact"])
+                          prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws, cfg["room_fact"],
+                          cfg.get("menu_dropout", 0.0))
     data = imitation_data(out)
     stages._write_jsonl(data, rows)
     train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))

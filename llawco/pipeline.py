@@ -239,8 +239,9 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
         bb_traces = bb["traces"] or traces
         if "backbone" in wanted:
             bb_inputs = [bb_traces] + ([cfg["manual_laws"]] if cfg.get("manual_laws") else [])  # the law pool
-            # The default room_fact stays out of the key, so that backbones built before the option keep theirs.
-            keyed = {k: v for k, v in bb.items() if k not in ("eval", "dir") and not (k == "room_fact" and v == "left")}
+            # Options at their defaults stay out of the key, so that backbones built before them keep theirs.
+            defaults = {"room_fact": "left", "menu_dropout": 0.0}
+            keyed = {k: v for k, v in bb.items() if k not in ("eval", "dir") and not (k in defaults and v == defaults[k])}
             ran = stages.cached_stage(model, bb_inputs, keyed,
                                       lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir"),
                                                                      cfg.get("manual_laws")))

@@ -133,6 +133,37 @@ def thought_counts(eval_dir: str, laws: list[Law] | None = None) -> dict[str, in
     return {"answers": answers, **({"truncated": truncated, "citing": citing} if laws else {})}
 
 
+BEHAVIOUR = ("explores", "re_explores", "loops", "goes", "grasps", "puts", "transports", "messages")
+_SKILL_COUNT = {"explore": "explores", "go_to": "goes", "grasp_target": "grasps", "grasp_container": "grasps",
+                "put_in": "puts", "transport": "transports", "send_message": "messages"}
+
+
+def behaviour_counts(eval_dir: str, agents: tuple[int, ...] | list[int] | None = None) -> dict:
+    """What the agents (`agents`: seats, None for all) decided in an evaluation's traces, per episode:
+    explores; `re_explores`, explores of a room the agent had explored before in the episode; `loops`, those
+    right after its own explore of the same room; goes, grasps, puts, transports, messages. `episodes`, and
+    `per_episode` the means (an agent's counts summed over the seats asked)."""
+    totals, episodes = collections.Counter(), 0
+    for rec in load_records(eval_dir):
+        episodes += 1
+        explored, last = {}, {}
+        for d in rec.decisions:
+            if agents is not None and d.agent not in agents:
+                continue
+            skill = d.command.skill
+            if skill in _SKILL_COUNT:
+                totals[_SKILL_COUNT[skill]] += 1
+            room = d.truth.get("room")
+            if skill == "explore" and room is not None:
+                seen = explored.setdefault(d.agent, set())
+                if room in seen:
+                    totals["re_explores"] += 1
+                    totals["loops"] += last.get(d.agent) == ("explore", room)
+                seen.add(room)
+            last[d.agent] = (skill, room)
+    return {"episodes": episodes, "per_episode": {k: totals[k] / episodes if episodes else 0.0 for k in BEHAVIOUR}}
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "frequency":
         for name, count in law_frequency(sys.argv[2]).items():

@@ -352,6 +352,10 @@ def test_ablation_runner_table_plots_and_studies(tmp_path, traces):
     assert thoughts["full"]["truncated"] == 0 and "citing" not in thoughts["no_laws"]
     assert "truncated" not in thoughts["no_laws"]  # a ReAct answer has no thought to truncate
     assert len(results["config_hash"]) == 16 and "config hash" in md and "## Thoughts in the evaluations" in md
+    behaviour = studies["behaviour"]  # the reflected agents' decisions per episode, every row
+    assert set(behaviour) == set(v) and behaviour["full"]["episodes"] == 3
+    assert "## What the reflected agents decided, per episode" in md and "| full | " in md
+    assert sum(behaviour["no_laws"]["per_episode"].values()) > 0
     assert studies["intervention"]["law"] and studies["intervention"]["by"] == "Prioritize Containers"
     assert load_laws(str(out / "manual_laws" / "laws.yaml")) == load_laws(str(tmp_path / "manual.yaml"))
     mixed = stages.read_jsonl(str(out / "mixed_laws" / "reasons.jsonl"))
@@ -572,3 +576,68 @@ def test_the_report_says_how_many_training_rows_max_length_cut():
                                                      "population": {"answers": 0}}})
     assert "| full | 3 | 0 | 3 | 2 of 8 (longest 900, max_length 768) |" in md
     assert "| population | 0 | — | — | — |" in md
+
+
+def test_menu_dropout_keeps_the_choice_and_leaves_other_rows_alone(traces):
+    """`backbone.menu_dropout`: a drawn share of rows shows a shorter menu, relettered in order, that still
+    lists the option chosen; the rows without it are byte for byte those of the config before the option."""
+    import random
+    import re
+
+    from llawco.backbone import BackboneConfig, drop_options, imitation_rows
+
+    plain = imitation_rows(traces, "texts")
+    assert imitation_rows(traces, "texts", menu_dropout=0.0) == plain
+    dropped = imitation_rows(traces, "texts", menu_dropout=1.0)
+    assert len(dropped) == len(plain)
+    shorter = 0
+    for a, b in zip(plain, dropped):
+        ua, ub = a["messages"][1]["content"], b["messages"][1]["content"]
+        menu_a = re.findall(r"^[A-Z]+\. (.*)$", ua, re.M)
+        menu_b = re.findall(r"^[A-Z]+\. (.*)$", ub, re.M)
+        answer = b["messages"][2]["content"]
+        assert answer == a["messages"][2]["content"] and answer in menu_b
+        assert [t for t in menu_a if t in menu_b] == menu_b  # a subsequence, in the menu's order
+        letters = re.findall(r"^([A-Z]+)\. ", ub, re.M)
+        assert letters == [chr(65 + i) for i in range(len(letters))]
+        shorter += len(menu_b) < len(menu_a)
+        assert len(menu_b) >= 2 or len(menu_a) < 3
+    assert shorter > len(plain) // 2
+    # With letter answers the answer is the chosen option's new letter.
+    for r in imitation_rows(traces, "letters", menu_dropout=1.0, max_examples=20):
+        user, letter = r["messages"][1]["content"], r["messages"][2]["content"]
+        assert re.search(rf"^{letter}\. ", user, re.M)
+    menu = "A. go to <Kitchen> (2000)\nB. explore current room <Bedroom> (3000)\nC. send a message: <your message>"
+    prompt, letter = drop_options("here: <Bedroom> (3000) all: -\noptions:\n" + menu, menu, "B", random.Random(0))
+    assert letter in "AB" and prompt.endswith(f"{letter}. explore current room <Bedroom> (3000)") is (letter == "B")
+    assert drop_options("no menu at the end", menu, "B", random.Random(0)) is None
+    assert drop_options("x\n" + menu, menu, "Z", random.Random(0)) is None  # the letter is not on the menu
+    with pytest.raises(ValueError, match="menu_dropout"):
+        BackboneConfig.model_validate({"menu_dropout": 1.5})
+
+
+def test_behaviour_counts_re_explores_and_loops(tmp_path, traces):
+    """The ablation's behaviour table: explores of rooms explored before, and those right after the same
+    room's explore, per episode of the seats asked."""
+    from jaxworld.trace import Choice, Command, DecisionRecord, EpisodeRecord, TraceWriter
+    from llawco.studies import behaviour_counts
+
+    def dec(agent, i, skill, room, arg0=0):
+        return DecisionRecord(agent, i, 10 * i, "x", Choice("A", skill, Command(skill, arg0)), truth={"room": room})
+
+    # Alice: explore 1, explore 1 (loop), go 2, explore 2, explore 1 (re-explore, no loop); Bob: explore 1.
+    decisions = [dec(0, 0, "explore", 1), dec(0, 1, "explore", 1), dec(1, 0, "explore", 1), dec(0, 2, "go_to", 2, 2),
+                 dec(0, 3, "explore", 2), dec(0, 4, "explore", 1), dec(0, 5, "transport", 1)]
+    rec = EpisodeRecord("e0", "h", 1, {}, ["a", "b"], "done", {}, decisions)
+    folder = str(tmp_path / "eval")
+    with TraceWriter(folder) as w:
+        w.write(rec)
+        w.write(EpisodeRecord("e1", "h", 1, {}, ["a", "b"], "done", {}, [dec(0, 0, "send_message", 1)]))
+    alice = behaviour_counts(folder, [0])
+    assert alice["episodes"] == 2
+    assert alice["per_episode"] == {"explores": 2.0, "re_explores": 1.0, "loops": 0.5, "goes": 0.5, "grasps": 0.0,
+                                    "puts": 0.0, "transports": 0.5, "messages": 0.5}
+    assert behaviour_counts(folder)["per_episode"]["explores"] == 2.5  # Bob's first explore is no re-explore
+    assert behaviour_counts(folder)["per_episode"]["re_explores"] == 1.0
+    real = behaviour_counts(traces)["per_episode"]
+    assert 0 <= real["loops"] <= real["re_explores"] <= real["explores"] and real["transports"] > 0
