@@ -12,6 +12,12 @@
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.learning_rate=2e-4
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.prompt_loss_weight=0.5
 #   llawco ablate --config configs/llawco/cpu_study_tune.yaml sft.replay=625   (the backbone's rows mixed in)
+# Menu dropout in the backbone (sixteenth session; D the seed, S the share, R=runs/llawco/tune_NAME), after
+# `llawco collect --config configs/llawco/cpu_study.yaml`:
+#   llawco backbone --config configs/llawco/cpu_study_tune.yaml backbone.dir=R/backbone backbone.seed=D \
+#       backbone.menu_dropout=S run_dir=R
+#   llawco ablate --config configs/llawco/cpu_study_tune.yaml backbone.dir=R/backbone backbone.seed=D \
+#       backbone.menu_dropout=S run_dir=R sft_cache=R/sft-cache 'ablate.seeds=[]'
 name: cpu_study_tune
 run_dir: runs/llawco/cpu_study_tune
 traces: runs/llawco/cpu_study/traces
