@@ -157,6 +157,13 @@ def test_greedy_choice_decodes_through_the_answers_prefix_tree(tiny_model):
         alive = [a for a in alive if (toks[a][len(done)] if len(done) < len(toks[a]) else greedy.tokenizer.eos_token_id) == pick]
         done.append(pick)
     assert out[0].text == alive[0]
+    # Regression: an answer allowed twice kept both alive past their end, and decoding fed end tokens
+    # until the static cache overflowed (BackendError). Now the first of the two is chosen, as ties go.
+    for decoding in ("greedy", "sample"):
+        twice = HFBackend(tiny_model, batch_size=3, allowed_decoding=decoding)
+        doubled = [chat(f"state {i}", allowed=options + (out[i].text,)) for i in range(4)]
+        assert [r.text for r in twice.generate(doubled)] == [r.text for r in twice.generate(reqs)]
+        assert [r.text for r in twice.generate([chat("x", allowed=("transport", "transport"))])] == ["transport"]
     with pytest.raises(ValueError, match="allowed_decoding must be one of score, greedy, sample, got 'beam'"):
         HFBackend(tiny_model, allowed_decoding="beam")
 

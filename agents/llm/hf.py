@@ -572,14 +572,19 @@ class HFBackend:
             alive = [list(range(len(o))) for o in options]  # answers still consistent with what was decoded
             depth = 0
             decoding = self._start([prompts[q] for q in chunk], max(len(t) for o in options for t in o) + 1)
+            # A request is decided when one answer is left, or when every answer left has ended: those are
+            # the same answer given twice, and decoding on would feed end tokens until the cache overflowed.
+            def open_(r: int) -> bool:
+                return len(alive[r]) > 1 and any(depth < len(options[r][j]) for j in alive[r])
+
             while True:
-                pending = [r for r in range(len(chunk)) if len(alive[r]) > 1]
+                pending = [r for r in range(len(chunk)) if open_(r)]
                 if not pending:
                     break
                 logits = decoding.logits()
                 next_tokens = []
                 for r in range(len(chunk)):
-                    if len(alive[r]) > 1:
+                    if open_(r):
                         best, alive[r] = self._tree_step(options[r], alive[r], depth, logits[r], samplings[r], gens[r])
                         next_tokens.append(best)
                     else:
