@@ -61,6 +61,9 @@ class EvalConfig(Section):
     start: int = pydantic.Field(0, ge=0)
     batch_size: int = pydantic.Field(64, ge=1)
     style: Literal[STYLES] = "full"  # type: ignore[valid-type]
+    # The explore option also names the room's status ("explore current room <Kitchen> (5000), fully
+    # explored"), in every menu of the run, JAX seats' traced prompts included.
+    explore_status: bool = False
     seed: int = 0
     agents: list[SeatConfig] = pydantic.Field(
         default_factory=lambda: [SeatConfig(planner="heuristic"), SeatConfig(planner="heuristic")], min_length=1)

@@ -40,14 +40,14 @@ def traced_command(cmd: Command) -> TracedCommand:
     return TracedCommand(name, int(cmd.arg0), int(cmd.arg1), cmd.text)
 
 
-def choice_of(ep: Episode, a: int, cmd: Command, menu: list[Option] | None) -> Choice:
+def choice_of(ep: Episode, a: int, cmd: Command, menu: list[Option] | None, explore_status: bool = False) -> Choice:
     """The option a command takes on `menu` (its letter and text), or its text in the menu's words when
     the menu does not list it (a fallback, a message written as the action, a JAX seat without a menu)."""
     if menu is not None:
         for o in menu:
             if o.command == cmd:
                 return Choice(o.letter, o.text, traced_command(cmd))
-    return Choice(None, option_text(ep, a, cmd), traced_command(cmd))
+    return Choice(None, option_text(ep, a, cmd, explore_status), traced_command(cmd))
 
 
 @dataclasses.dataclass(slots=True)
@@ -108,9 +108,10 @@ class Decider:
 
     def __init__(self, planners: dict[int, LLMPlanner], seat_names: list[str], seat_of, ask, params: T.Params,
                  style: str, seed: int, reask: int, default_action: str, trace_prompts: bool,
-                 trace_jax_prompts: bool):
+                 trace_jax_prompts: bool, explore_status: bool = False):
         self.planners, self.seat_names, self.seat_of, self._ask = planners, seat_names, seat_of, ask
         self.params, self.style, self.seed, self.reask = params, style, seed, reask
+        self.explore_status = explore_status
         self.default = DEFAULT_ACTIONS[default_action]
         self.trace_prompts, self.trace_jax_prompts = trace_prompts, trace_jax_prompts
 
@@ -130,11 +131,11 @@ class Decider:
                 # A JAX seat can talk, so its menu offers the open message, as an LLM seat's that can talk
                 # does: a model cloned from these prompts then never meets a menu line it was not trained
                 # on (without it, every evaluation prompt ended in a line no training prompt had).
-                menu, lines = build_menu_with_lines(ep, a, allow_message=True)
+                menu, lines = build_menu_with_lines(ep, a, allow_message=True, explore_status=self.explore_status)
                 prompt = with_lines(render_body(ep, a, self.params, self.style), lines)
             tr.add(DecisionRecord(
                 agent=a, index=tr.count[a], frame=truth.frame[e], planner=self.seat_names[self.seat_of(a)],
-                choice=choice_of(ep, a, cmd, menu), menu_lines=lines,
+                choice=choice_of(ep, a, cmd, menu, self.explore_status), menu_lines=lines,
                 prompt=prompt, received=self._received(ep, a, tr), truth=truth(e, a)))
 
     # -- LLM seats
@@ -173,7 +174,8 @@ class Decider:
                 planner = self.planners[self.seat_of(a)]
                 staged = planner.has_message_stage(traces[e].count[a])
                 # Without a message stage the final menu is known now: render once.
-                menu, lines = build_menu_with_lines(ep, a, allow_message=not staged and planner.menu_has_message())
+                menu, lines = build_menu_with_lines(ep, a, allow_message=not staged and planner.menu_has_message(),
+                                                    explore_status=self.explore_status)
                 pending.append(Pending(e, a, planner, ep, "", menu, lines, staged, None))
             for p in pending:
                 tr = traces[p.row]
@@ -215,7 +217,8 @@ class Decider:
             if p.staged:  # the menu now offers the written message (or none)
                 msg = clean_message(p.message_raw or "")
                 allow = p.planner.menu_has_message(d) or bool(msg)
-                p.menu, p.lines = build_menu_with_lines(p.ep, p.agent, allow_message=allow, message=msg or None)
+                p.menu, p.lines = build_menu_with_lines(p.ep, p.agent, allow_message=allow, message=msg or None,
+                                                        explore_status=self.explore_status)
                 p.decision = dataclasses.replace(d, observation=with_lines(p.body, p.lines))
             p.request = p.planner.action_request(p.decision, p.menu)
             items.append((p, p.request))
@@ -245,12 +248,11 @@ class Decider:
             todo = retry
         return tokens
 
-    @staticmethod
-    def _choice(p: Pending) -> Choice:
+    def _choice(self, p: Pending) -> Choice:
         o = p.option
         if o is not None and not o.open_message:
             return Choice(o.letter, o.text, traced_command(p.command))
-        return choice_of(p.ep, p.agent, p.command, p.menu)
+        return choice_of(p.ep, p.agent, p.command, p.menu, self.explore_status)
 
     def _received(self, ep: Episode, a: int, tr) -> tuple[Message, ...]:
         """Messages agent a received since its previous decision (each message once)."""

@@ -97,7 +97,7 @@ class Harness:
         self.world = compile_world(self.params, jax_team, cfg["round_frames"])
         self.decider = Decider(self.planners, self.team, self.seat_of, self._ask, self.params, cfg["style"],
                                cfg["seed"], cfg["reask"], cfg["default_action"], cfg["trace_prompts"],
-                               cfg["trace_jax_prompts"])
+                               cfg["trace_jax_prompts"], cfg["explore_status"])
         self.lanes = lanes
         self._world_params = dataclasses.asdict(self.params)
 

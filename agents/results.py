@@ -25,9 +25,15 @@ HARNESS_COLUMNS = report.COLUMNS + (
 _NOT_HASHED = ("episodes", "start", "output", "batch_size", "name", "round_frames", "_path")
 
 
+# Keys added after results were committed, left out at their defaults: the configs that made those results
+# keep their hashes.
+_NEW_AT_DEFAULT = {"explore_status": False}
+
+
 def config_hash(cfg: dict) -> str:
     """Hash of what determines the episodes' outcomes (not how many, nor where they are written)."""
-    keep = {k: v for k, v in cfg.items() if k not in _NOT_HASHED}
+    keep = {k: v for k, v in cfg.items()
+            if k not in _NOT_HASHED and not (k in _NEW_AT_DEFAULT and v == _NEW_AT_DEFAULT[k])}
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

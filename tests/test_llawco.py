@@ -641,3 +641,53 @@ def test_behaviour_counts_re_explores_and_loops(tmp_path, traces):
     assert behaviour_counts(folder)["per_episode"]["re_explores"] == 1.0
     real = behaviour_counts(traces)["per_episode"]
     assert 0 <= real["loops"] <= real["re_explores"] <= real["explores"] and real["transports"] > 0
+
+
+def test_explore_status_reaches_every_traced_menu(tmp_path):
+    """`explore_status: true` in an eval config: the JAX seats' traced prompts and choices name the room's
+    status on the explore option; left at its default it leaves the config's hash as it was."""
+    import re
+
+    from agents.config import validate_eval_config
+    from agents.harness import Harness
+    from agents.results import config_hash
+    from jaxworld.trace import load_records
+
+    cfg = {"name": "collect", "split": "tdw24-train", "episodes": 2, "batch_size": 2, "style": "compact",
+           "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
+           "world": {"max_frames": 400, "move_frames": 6}, "output": str(tmp_path / "status"),
+           "explore_status": True}
+    Harness(cfg, {}).run(progress=False)
+    explores = 0
+    for rec in load_records(cfg["output"]):
+        for d in rec.decisions:
+            here = re.search(r"^here: .*?\) (all|part|none):", d.prompt, re.M).group(1)
+            word = {"all": "fully explored", "part": "partly explored", "none": "not explored"}[here]
+            assert re.search(rf"^[A-Z]+\. explore current room <\w+> \(\d+\), {word}$", d.prompt, re.M)
+            if d.command.skill == "explore":
+                explores += 1
+                assert d.choice.letter and d.choice.text.endswith(f", {word}")
+    assert explores
+    plain = validate_eval_config({k: v for k, v in cfg.items() if k != "explore_status"})
+    assert plain["explore_status"] is False
+    assert config_hash(plain) == config_hash({k: v for k, v in plain.items() if k != "explore_status"})
+    assert config_hash(validate_eval_config(cfg)) != config_hash(plain)
+
+
+def test_every_shipped_config_validates():
+    """Each config under configs/ loads and validates (a key renamed in code must not strand one)."""
+    import glob
+
+    from agents.config import load_config
+    from llawco import pipeline
+
+    root = os.path.join(os.path.dirname(__file__), "..", "configs")
+    for path in sorted(glob.glob(os.path.join(root, "llawco", "*.yaml"))):
+        cfg = pipeline.load_pipeline_config(path)
+        for section in ("collect", "eval"):
+            if cfg.get(section):
+                load_config(cfg[section]["config"], list(cfg[section].get("overrides", [])))
+    evals = sorted(glob.glob(os.path.join(root, "eval", "*.yaml")))
+    assert evals
+    for path in evals:
+        load_config(path)

@@ -298,3 +298,30 @@ def test_a_failed_command_on_an_unseen_object_does_not_name_it():
     for style in R.STYLES:
         text = R.render(ep, 0, PARAMS, M.build_menu(ep, 0), style)
         assert oid not in text and "<an object I have not seen>" in text, style
+
+
+def test_explore_status_names_the_rooms_status_and_changes_nothing_else(hosts):
+    """`explore_status`: the explore option says what the `here:` room's status is, in the full style's
+    words; every other option, letter and command is the plain menu's; the text parses back."""
+    from jaxworld.text.host import HERE, STATUS
+
+    seen = set()
+    for hb in hosts:
+        for e in range(hb.size):
+            ep = hb.episode(e)
+            for a in range(PARAMS.num_agents):
+                plain = M.build_menu(ep, a, allow_message=True)
+                marked, lines = M.build_menu_with_lines(ep, a, allow_message=True, explore_status=True)
+                assert [(o.letter, o.command) for o in marked] == [(o.letter, o.command) for o in plain]
+                assert lines == M.menu_lines(marked)
+                status = M.EXPLORE_STATUS[ep.record(a)[STATUS + ep.record(a)[HERE]]]
+                for p, m in zip(plain, marked):
+                    if p.command.skill == T.Skill.EXPLORE:
+                        assert m.text == f"{p.text}, {status}"
+                        assert M.option_text(ep, a, p.command, explore_status=True) == m.text
+                        assert M.option_text(ep, a, p.command) == p.text
+                        assert P.parse(marked, m.text).option == m and P.parse(marked, m.letter).option == m
+                        seen.add(status)
+                    else:
+                        assert m == p
+    assert {"partly explored", "fully explored"} <= seen

@@ -8,7 +8,8 @@ import numpy as np
 
 from jaxworld import messages
 from jaxworld import types as T
-from jaxworld.text.host import BITS, HAND0, HAND1, HERE, INSIDE0, INSIDE1, LYING_CONTAINERS, LYING_TARGETS, StaticText
+from jaxworld.text.host import (BITS, HAND0, HAND1, HERE, INSIDE0, INSIDE1, LYING_CONTAINERS, LYING_TARGETS, STATUS,
+                                StaticText)
 
 MESSAGE_PREFIX = "send a message:"
 
@@ -73,6 +74,16 @@ def _explore(st: StaticText, r: int) -> tuple:
     return f"explore current room {st.room_labels[r]}", _EXPLORE, (), False
 
 
+# How the explore option names its room's status with `explore_status` (the words of the full style).
+EXPLORE_STATUS = {T.RoomStatus.NONE: "not explored", T.RoomStatus.PART: "partly explored",
+                  T.RoomStatus.ALL: "fully explored"}
+
+
+def _explore_with_status(st: StaticText, key: tuple[int, int]) -> tuple:
+    r, status = key
+    return f"explore current room {st.room_labels[r]}, {EXPLORE_STATUS[status]}", _EXPLORE, (), False
+
+
 def _grasp_target(st: StaticText, o: int) -> tuple:
     label = st.obj_labels[o]
     return f"go grasp target object {label}", Command(T.Skill.GRASP_TARGET, o), (label,), False
@@ -117,6 +128,13 @@ def _room_block(st: StaticText, here: int) -> tuple[tuple[Option, ...], str]:
     return _options(0, [go_to[r] for r in st.valid_rooms if r != here] + [st.memos[_explore][here]])
 
 
+def _room_block_with_status(st: StaticText, key: tuple[int, int]) -> tuple[tuple[Option, ...], str]:
+    """_room_block, its explore option naming the room's status (`key`: the room, its status)."""
+    here = key[0]
+    go_to = st.memos[_go_to]
+    return _options(0, [go_to[r] for r in st.valid_rooms if r != here] + [st.memos[_explore_with_status][key]])
+
+
 def _grasp_block(st: StaticText, key: tuple[int, int, int]) -> tuple[tuple[Option, ...], str]:
     """Grasp the known targets, then the known containers, lying on the floor (bit masks), from `start`."""
     start, targets, containers = key
@@ -139,9 +157,10 @@ def _open_message(st: StaticText, pos: int) -> Option:
     return Option(_letter_at(pos), *_OPEN_MESSAGE)
 
 
-def option_text(ep: dict, a: int, cmd: Command) -> str:
+def option_text(ep: dict, a: int, cmd: Command, explore_status: bool = False) -> str:
     """A command in the menu's words, as agent `a`'s menu would write it now (whether or not it lists it):
-    explore names the agent's room, a message carries its text; arguments that name nothing are said so."""
+    explore names the agent's room (and its status, with `explore_status`), a message carries its text;
+    arguments that name nothing are said so."""
     st = ep["static"]
     skill, arg0, arg1 = int(cmd.skill), int(cmd.arg0), int(cmd.arg1)
     room_ok = 0 <= arg0 < T.MAX_ROOMS and st.room_valid[arg0]
@@ -149,7 +168,10 @@ def option_text(ep: dict, a: int, cmd: Command) -> str:
     if skill == T.Skill.GO_TO:
         return st.memos[_go_to][arg0][0] if room_ok else f"go to room #{arg0}"
     if skill == T.Skill.EXPLORE:
-        return st.memos[_explore][ep.record(a)[HERE]][0]
+        here = ep.record(a)[HERE]
+        if explore_status:
+            return st.memos[_explore_with_status][here, ep.record(a)[STATUS + here]][0]
+        return st.memos[_explore][here][0]
     if skill == T.Skill.GRASP_TARGET:
         return st.memos[_grasp_target][arg0][0] if obj_ok[0] else f"go grasp target object #{arg0}"
     if skill == T.Skill.GRASP_CONTAINER:
@@ -165,18 +187,20 @@ def option_text(ep: dict, a: int, cmd: Command) -> str:
     return "an invalid action"
 
 
-def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None = None) -> list[Option]:
+def build_menu(ep: dict, a: int, allow_message: bool = True, message: str | None = None,
+               explore_status: bool = False) -> list[Option]:
     """Options for agent `a` of one host episode (see HostBatch.episode), in a fixed order:
     rooms, explore, targets, containers, put-in, transport, message.
 
     `message`: the text of the send-message option (CoELA writes it first); None leaves the option open,
-    so that the answer itself carries the text (`send a message: ...`).
+    so that the answer itself carries the text (`send a message: ...`). `explore_status`: the explore
+    option also names the room's status (`explore current room <Kitchen> (5000), fully explored`).
     """
-    return build_menu_with_lines(ep, a, allow_message, message)[0]
+    return build_menu_with_lines(ep, a, allow_message, message, explore_status)[0]
 
 
-def build_menu_with_lines(ep: dict, a: int, allow_message: bool = True, message: str | None = None
-                          ) -> tuple[list[Option], str]:
+def build_menu_with_lines(ep: dict, a: int, allow_message: bool = True, message: str | None = None,
+                          explore_status: bool = False) -> tuple[list[Option], str]:
     """build_menu, and the menu's lines as the prompt shows them (`A. ...` one per line; see
     render.render_body for a prompt without them)."""
     st = ep["static"]
@@ -184,7 +208,10 @@ def build_menu_with_lines(ep: dict, a: int, allow_message: bool = True, message:
     rec = ep.record(a)
     here, hand0, hand1, inside0, inside1 = rec[HERE], rec[HAND0], rec[HAND1], rec[INSIDE0], rec[INSIDE1]
     targets, containers = rec[LYING_TARGETS], rec[LYING_CONTAINERS]
-    options, lines = memos[_room_block][here]
+    if explore_status:
+        options, lines = memos[_room_block_with_status][here, rec[STATUS + here]]
+    else:
+        options, lines = memos[_room_block][here]
     menu, texts = list(options), [lines]
     free = (hand0 == -1) + (hand1 == -1)
     if free:

@@ -12,13 +12,12 @@ from jaxworld import types as T
 from jaxworld.messages import decode
 from jaxworld.text.host import (BITS, DELIVERED, FOUND, FRAME, HAND0, HERE, HIST, MSG_COUNT, N_HIST, SEEN, STATUS,
                                 StaticText)
-from jaxworld.text.menu import Option, menu_lines
+from jaxworld.text.menu import EXPLORE_STATUS, Option, menu_lines
 
 STYLES = ("full", "compact")
 DIALOGUE_LAST = 8
 
-_STATUS_FULL = {T.RoomStatus.NONE: "not explored", T.RoomStatus.PART: "partly explored",
-                T.RoomStatus.ALL: "fully explored"}
+_STATUS_FULL = EXPLORE_STATUS  # the full style's words, which the explore option's status uses too
 _STATUS_COMPACT = {T.RoomStatus.NONE: "none", T.RoomStatus.PART: "part", T.RoomStatus.ALL: "all"}
 _FIXED_TEXT = {
     T.Skill.EXPLORE: "explore current room",
