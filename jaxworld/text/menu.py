@@ -124,15 +124,17 @@ def _options(start: int, entries: list[tuple]) -> tuple[tuple[Option, ...], str]
 # memos above rather than building every option afresh.
 def _room_block(st: StaticText, here: int) -> tuple[tuple[Option, ...], str]:
     """Go to every other room, then explore this one: always the head of the menu (letters from A)."""
-    go_to = st.memos[_go_to]
-    return _options(0, [go_to[r] for r in st.valid_rooms if r != here] + [st.memos[_explore][here]])
+    return _rooms_then(st, here, st.memos[_explore][here])
 
 
 def _room_block_with_status(st: StaticText, key: tuple[int, int]) -> tuple[tuple[Option, ...], str]:
     """_room_block, its explore option naming the room's status (`key`: the room, its status)."""
-    here = key[0]
+    return _rooms_then(st, key[0], st.memos[_explore_with_status][key])
+
+
+def _rooms_then(st: StaticText, here: int, explore: tuple) -> tuple[tuple[Option, ...], str]:
     go_to = st.memos[_go_to]
-    return _options(0, [go_to[r] for r in st.valid_rooms if r != here] + [st.memos[_explore_with_status][key]])
+    return _options(0, [go_to[r] for r in st.valid_rooms if r != here] + [explore])
 
 
 def _grasp_block(st: StaticText, key: tuple[int, int, int]) -> tuple[tuple[Option, ...], str]:
