@@ -31,6 +31,7 @@ from jaxworld.files import check_writable, write_text_atomic
 from jaxworld.report import mean_ci
 from jaxworld.trace import UNSCORED
 from llawco import pipeline
+from llawco.backbone import ADDED_AT_DEFAULT
 from llawco import studies as S
 from agents.planners import LLMPlanner
 from agents.results import describe_machine, git_revision, machine, package_versions
@@ -376,8 +377,9 @@ def config_hash(cfg: dict) -> str:
     import hashlib
 
     here = os.getcwd() + os.sep
-    if isinstance(cfg.get("backbone"), dict) and cfg["backbone"].get("menu_dropout", 0.0) == 0.0:
-        cfg = {**cfg, "backbone": {k: v for k, v in cfg["backbone"].items() if k != "menu_dropout"}}
+    if isinstance(cfg.get("backbone"), dict):
+        cfg = {**cfg, "backbone": {k: v for k, v in cfg["backbone"].items()
+                                   if not (k in ADDED_AT_DEFAULT and v == ADDED_AT_DEFAULT[k])}}
 
     def rel(v):
         if isinstance(v, str) and v.startswith(here):

@@ -74,6 +74,11 @@ class BackboneConfig(Section):
         return {**_BACKBONE_SFT, **v} if isinstance(v, dict) else v
 
 
+# Options added after the committed study: at these defaults they stay out of the backbone's cache key and
+# the pipeline's config hash, so that what the study built and recorded keeps its key and hash.
+ADDED_AT_DEFAULT = {"menu_dropout": 0.0}
+
+
 def law_pool(manual_laws: str | None = None) -> list[Law]:
     """The laws a backbone learns to read: the rules analyst's laws and the hand-written ones."""
     pool = [Law(name, description) for name, description in RULE_LAWS.values()]

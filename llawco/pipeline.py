@@ -240,7 +240,7 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
         if "backbone" in wanted:
             bb_inputs = [bb_traces] + ([cfg["manual_laws"]] if cfg.get("manual_laws") else [])  # the law pool
             # Options at their defaults stay out of the key, so that backbones built before them keep theirs.
-            defaults = {"room_fact": "left", "menu_dropout": 0.0}
+            defaults = {"room_fact": "left", **backbone.ADDED_AT_DEFAULT}
             keyed = {k: v for k, v in bb.items() if k not in ("eval", "dir") and not (k in defaults and v == defaults[k])}
             ran = stages.cached_stage(model, bb_inputs, keyed,
                                       lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir"),
