@@ -199,7 +199,9 @@ class RulesAnalyst:
     `rank`: laws by the number of failed episodes that show the pattern (`count`, the paper's arm) or by
     how much more failed than successful episodes show it (`lift`).
     `max_breaks`: how many laws an aligned episode may break (a law is broken when its pattern counts).
-    `thoughts`: `short` (`<law> | <state fact>`, learnable by a small model) or `full` (the law's text too).
+    `thoughts`: `short` (`<law> | <state fact>`, learnable by a small model), `full` (the law's text too),
+    or `fact_first` (`<state fact> | <law>`: the fact copied from the observation before the law is chosen,
+    so that the law, and the action after it, are written given the fact).
     `room_fact`: what the exploring laws' thoughts state: `left` (how many rooms are left to explore) or
     `here` (whether the room the agent is in is fully seen; the exploring laws then also bear on leaving a
     fully seen room, so their thought no longer announces an explore: the fact decides it).
@@ -312,11 +314,12 @@ class RulesAnalyst:
         of the set bears on cites none (the stage then asks again, and drops the step)."""
         law = self.law_for(action, observation, laws)
         if law is None:
-            return f"No law bears on this | {state_fact(observation, None, self.room_fact)}"
+            return write_thought(NO_LAW, state_fact(observation, None, self.room_fact), self.thoughts)
         return cite(law, observation, self.room_fact, self.thoughts)
 
 
-THOUGHT_FORMS = ("full", "short")
+THOUGHT_FORMS = ("full", "short", "fact_first")
+NO_LAW = "No law bears on this"
 
 
 def check_thought_rule(room_fact: str, thoughts: str, owner: str) -> None:
@@ -325,15 +328,21 @@ def check_thought_rule(room_fact: str, thoughts: str, owner: str) -> None:
     if room_fact not in ROOM_FACTS:
         raise ValueError(f"{owner} option room_fact must be one of {', '.join(ROOM_FACTS)}, got {room_fact!r}")
     if thoughts not in THOUGHT_FORMS:
-        raise ValueError(f"{owner} option thoughts must be {' or '.join(THOUGHT_FORMS)}, got {thoughts!r}")
+        raise ValueError(f"{owner} option thoughts must be one of {', '.join(THOUGHT_FORMS)}, got {thoughts!r}")
 
 
 def cite(law: Law, observation: str, room_fact: str = "left", thoughts: str = "short") -> str:
-    """The thought citing `law` in a state: `<law> | <the fact the observation shows for it>` (`short`), or
-    with the law's text too (`full`). Reflection writes it for the law that bears on the action; the law
-    planner's `thought_decoding: observed` offers it for every law of its prompt."""
+    """The thought citing `law` in a state: `<law> | <the fact the observation shows for it>` (`short`),
+    with the law's text too (`full`), or the fact first (`fact_first`). Reflection writes it for the law that
+    bears on the action; the law planner's `thought_decoding: observed` offers it for every law of its
+    prompt."""
     fact = state_fact(observation, pattern_of(law), room_fact)
-    return f"{law.name} | {fact}" if thoughts == "short" else f"{law.name}: {law.description} | {fact}"
+    return write_thought(law.name if thoughts != "full" else f"{law.name}: {law.description}", fact, thoughts)
+
+
+def write_thought(law: str, fact: str, thoughts: str = "short") -> str:
+    """A thought from a law's name (or name and text) and a fact, in the order `thoughts` writes them."""
+    return f"{fact} | {law}" if thoughts == "fact_first" else f"{law} | {fact}"
 
 
 def pattern_of(law: Law) -> str | None:

@@ -25,7 +25,7 @@ from jaxworld.config import Section
 from jaxworld.text.menu import letters
 from llawco import stages
 from llawco.sections import RunSection
-from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, RulesAnalyst
+from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, THOUGHT_FORMS, RulesAnalyst, write_thought
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, laws_text, load_laws
 from llawco.sft import SFTConfig, SFTSettings, load_rows, train
@@ -56,9 +56,10 @@ class BackboneConfig(Section):
     # answer `Thought: <law> | <fact>` then the action): every row's prompt, SFT and evaluation share then
     # starts from a model that reads law prompts and writes the thought. The rest are ReAct rows.
     law_share: float = pydantic.Field(0.5, ge=0.0, le=1.0)
-    # The law-format rows' thoughts follow this rule of the rules analyst (its `room_fact`): give the
-    # study's analyst option here too, so that the backbone writes the thoughts SFT will teach.
+    # The law-format rows' thoughts follow these rules of the rules analyst (its `room_fact`, `thoughts`):
+    # give the study's analyst options here too, so that the backbone writes the thoughts SFT will teach.
     room_fact: Literal[ROOM_FACTS] = "left"
+    thoughts: Literal[THOUGHT_FORMS] = "short"
     # The share of rows whose menu loses a drawn number of the options not chosen (the rest relettered in
     # order), so that how long a menu is no longer tells which kind of answer it gets: a model cloned on the
     # full menus learns that shortcut and explores a fully seen room again and again (docs/cpu_study).
@@ -76,7 +77,7 @@ class BackboneConfig(Section):
 
 # Options added after the committed study: at these defaults they stay out of the backbone's cache key and
 # the pipeline's config hash, so that what the study built and recorded keeps its key and hash.
-ADDED_AT_DEFAULT = {"menu_dropout": 0.0}
+ADDED_AT_DEFAULT = {"menu_dropout": 0.0, "thoughts": "short"}
 
 
 def law_pool(manual_laws: str | None = None) -> list[Law]:
@@ -107,11 +108,12 @@ def drop_options(prompt: str, menu_lines: str, letter: str, rng: random.Random) 
 def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] | None = None,
                    prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0,
                    law_share: float = 0.0, laws: list[Law] | None = None, room_fact: str = "left",
-                   menu_dropout: float = 0.0) -> list[dict]:
+                   menu_dropout: float = 0.0, thoughts: str = "short") -> list[dict]:
     """SFT rows (system, user, assistant) from every traced decision with a prompt whose action is on its
     menu: the ReAct prompt and the option chosen; or, for a drawn share `law_share` of the decisions, the
     law planner's prompt with a drawn subset of `laws` and the answer `Thought: <law> | <fact>` then the
-    option (when a law of the subset bears on the action; the rules analyst's thought with `room_fact`).
+    option (when a law of the subset bears on the action; the rules analyst's thought with `room_fact` and
+    `thoughts`).
     A drawn share `menu_dropout` of the rows shows a shorter menu that still lists the option chosen
     (drop_options). At most `max_examples`, drawn with `seed`."""
     react = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
@@ -119,7 +121,7 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
     rng = random.Random(seed)
     # Its own stream, drawn only when asked: rows without dropout stay those of the configs before it.
     dropout_rng = random.Random(f"menu-dropout-{seed}")
-    thinker = RulesAnalyst(room_fact=room_fact)
+    thinker = RulesAnalyst(room_fact=room_fact, thoughts=thoughts)
     law_planner = LLawCoPlanner(law_set=laws, answers=answers, prompt_dir=prompt_dir) if laws else None
     rows = []
     for rec in load_records(traces):
@@ -164,13 +166,14 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
 
     m = cfg["model"]
     laws = law_pool(manual_laws)
-    law_lines = [laws_text(laws)] + [f"Thought: {l.name} | {fact}" for l in laws for fact in STATE_FACTS]
+    thoughts = cfg.get("thoughts", "short")
+    law_lines = [laws_text(laws)] + [f"Thought: {write_thought(l.name, fact, thoughts)}" for l in laws for fact in STATE_FACTS]
     base = make_tiny_model(os.path.join(out, "init"), episodes=m["episodes"], rounds=m["rounds"],
                            vocab_size=m["vocab_size"], hidden=m["hidden"], layers=m["layers"], seed=cfg["seed"],
                            extra_texts=tuple(law_lines))
     rows = imitation_rows(traces, cfg["answers"], tuple(cfg["agents"]) if cfg["agents"] is not None else None,
                           prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws, cfg["room_fact"],
-                          cfg.get("menu_dropout", 0.0))
+                          cfg.get("menu_dropout", 0.0), thoughts)
     data = imitation_data(out)
     stages._write_jsonl(data, rows)
     train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))

@@ -14,7 +14,8 @@ from jaxworld.policies.population import HABITS, Population
 from jaxworld.trace import Choice, Command, DecisionRecord, EpisodeRecord, Message
 from llawco import stages
 from llawco.analysts import LLMAnalyst, RulesAnalyst, detect_patterns, make_analyst, relevant_law, state_fact
-from llawco.laws import Law, load_laws, save_laws
+from llawco.inference import LLawCoPlanner
+from llawco.laws import Law, cited_law, load_laws, save_laws
 from llawco.traces import episode_text
 
 TINY = T.Params(max_frames=600, move_frames=6)
@@ -163,6 +164,29 @@ def test_room_fact_here_makes_the_exploring_thought_decide_between_exploring_and
         RulesAnalyst(room_fact="there")
     with pytest.raises(ValueError, match="room_fact must be one of left, here, got 'there'"):
         state_fact(OBS, "re_explore", "there")
+
+
+def test_fact_first_thoughts_copy_the_fact_before_the_law_is_chosen():
+    """`thoughts: fact_first` writes `<state fact> | <law>`: the model copies the fact from the observation
+    first, and chooses the law (and the action after it) given it. With the law first, the law chosen from
+    the state's look decided the action, and the fact written after it was ignored (docs/cpu_study)."""
+    laws = [Law("Remember Explored Rooms", "Do not explore a room you have already explored."),
+            Law("Go Where the Work Is", "Do not walk into rooms you have fully seen.")]
+    seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
+    first = RulesAnalyst(room_fact="here", thoughts="fact_first")
+    assert first.reflect("", seen, "go to <Office> (5000)", laws) == "here all | Remember Explored Rooms"
+    assert first.reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
+        "here part | Remember Explored Rooms"
+    # The same law is cited whichever the order, and a step no law bears on still cites none.
+    for thought in (first.reflect("", seen, "go to <Office> (5000)", laws),
+                    RulesAnalyst(room_fact="here").reflect("", seen, "go to <Office> (5000)", laws)):
+        assert cited_law(thought, laws).name == "Remember Explored Rooms"
+    none = RulesAnalyst(thoughts="fact_first").reflect("", OBS, "transport objects I'm holding to the bed", laws)
+    assert none == "time enough | No law bears on this" and cited_law(none, laws) is None
+    # The planner offers its observed thoughts in the same order.
+    planner = LLawCoPlanner(law_set=laws, constrained=True, room_fact="here", thoughts="fact_first")
+    assert planner.observed_thoughts(seen) == ("here all | Remember Explored Rooms",
+                                               "2 rooms left to explore | Go Where the Work Is")
 
 
 def test_reflect_drops_and_counts_steps_that_fit_no_law(tmp_path):
@@ -358,9 +382,9 @@ def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_obs
         LLawCoPlanner(law_set=laws, constrained=True, thought_decoding="guess")
     with pytest.raises(ValueError, match="planner llawco option room_fact must be one of left, here, got 'there'"):
         LLawCoPlanner(law_set=laws, constrained=True, room_fact="there")
-    with pytest.raises(ValueError, match="planner llawco option thoughts must be full or short, got 'long'"):
+    with pytest.raises(ValueError, match="planner llawco option thoughts must be one of full, short, fact_first, got 'long'"):
         LLawCoPlanner(law_set=laws, constrained=True, thoughts="long")
-    with pytest.raises(ValueError, match="analyst option thoughts must be full or short, got 'long'"):
+    with pytest.raises(ValueError, match="analyst option thoughts must be one of full, short, fact_first, got 'long'"):
         RulesAnalyst(thoughts="long")
     # The pipeline gives the planner the analyst's fact rule, so that the offered thoughts are reflection's.
     study = pipeline.load_pipeline_config(os.path.join(ROOT, "configs", "llawco", "cpu_study.yaml"), ["analyst.room_fact=here", "eval.overrides=[agents.0.options.thought_decoding=observed]"])
