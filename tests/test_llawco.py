@@ -446,6 +446,32 @@ def test_backbone_law_rows_follow_the_room_fact_rule(traces):
         BackboneConfig.model_validate({"room_fact": "there"})
 
 
+def test_backbone_law_rows_follow_the_thought_order(traces):
+    """`backbone.thoughts: fact_first`: the law-format rows write `<fact> | <law>`, the same rows otherwise
+    (same draws, same laws cited); the default leaves the rows, and the cache key, as they were."""
+    from llawco.analysts import RULE_LAWS
+    from llawco.backbone import ADDED_AT_DEFAULT, BackboneConfig, imitation_rows
+    from llawco.laws import Law
+
+    laws = [Law(*RULE_LAWS[p]) for p in ("re_explore", "wander", "no_container", "invalid")]
+    first = imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here", thoughts="fact_first")
+    plain = imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here")
+    assert imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here", thoughts="short") == plain
+    flipped = 0
+    for a, b in zip(first, plain):
+        fa, fb = a["messages"][2]["content"], b["messages"][2]["content"]
+        if not fb.startswith("Thought: "):
+            assert fa == fb
+            continue
+        (law, fact), rest = fb.split("\nAction: ", 1)[0][len("Thought: "):].split(" | "), fb.split("\nAction: ", 1)[1]
+        assert fa == f"Thought: {fact} | {law}\nAction: {rest}"
+        flipped += 1
+    assert flipped > 0
+    assert BackboneConfig().thoughts == ADDED_AT_DEFAULT["thoughts"] == "short"
+    with pytest.raises(ValueError, match="thoughts"):
+        BackboneConfig.model_validate({"thoughts": "backwards"})
+
+
 def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
     """A tiny backbone built by behaviour cloning loads and plays through the harness (no quality claim)."""
     from llawco import backbone
