@@ -7,6 +7,8 @@
 #   llawco ablate --config configs/llawco/cpu_study_tune_explore_status.yaml
 # A second draw: backbone.seed=1 backbone.dir=R/backbone1 run_dir=R/seed1 sft_cache=R/seed1/sft-cache,
 # with R=runs/llawco/cpu_study_tune_explore_status and traces=R/traces.
+# The rows of docs/cpu_study (seventeenth session): "ablate.variants=[base,full,no_filter,no_thought,no_laws]"
+# (and no_sft); Full's thought forms: analyst.room_fact=here, analyst.thoughts=fact_first, each in its own run_dir.
 name: cpu_study_tune_explore_status
 run_dir: runs/llawco/cpu_study_tune_explore_status
 collect: {config: ../eval/collect_study.yaml, overrides: [explore_status=true]}
