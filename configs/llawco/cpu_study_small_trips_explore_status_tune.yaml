@@ -1,0 +1,34 @@
+# The two tuning settings that each fixed one thing, together, on the 96 tuning episodes (train, from
+# 100000) only: the explore option's status in every menu (cpu_study_tune_explore_status.yaml: the backbone
+# stops looping) and one habit in the majority with enough data (cpu_study_small_trips_tune.yaml:
+# small_trips at 0.6, the others 0.25, 1,536 collected episodes, so that the filter keeps episodes that
+# differ from the rest). The study's thoughts (`<law> | <state fact>`, the room fact the study's).
+#   llawco collect --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml
+#   llawco backbone --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml  (about 30 min here)
+#   llawco ablate --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml
+# A second draw: backbone.seed=1 backbone.dir=R/backbone1 run_dir=R/seed1 sft_cache=R/seed1/sft-cache,
+# with R=runs/llawco/cpu_study_small_trips_explore_status_tune and traces=R/traces.
+name: cpu_study_small_trips_explore_status_tune
+run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
+collect:
+  config: ../eval/collect_study.yaml
+  overrides: [explore_status=true, episodes=1536, agents.0.options.prevalence.small_trips=0.6]
+backbone:
+  agents: [0]
+  max_examples: 8000
+  law_share: 0.5
+  sft: {epochs: 2, batch_size: 16, learning_rate: 0.002, max_length: 768, prompt_loss_weight: 0.5}
+tau: 0.6
+k: 5
+answers: texts
+analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0}
+reflect_agents: [0]
+manual_laws: ../laws/manual.yaml
+sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0001, warmup_steps: 24, max_length: 768, max_steps: 240, seed: 0}
+eval: {config: ../eval/llawco_study.yaml, overrides: [split=train, start=100000, episodes=96, batch_size=96, explore_status=true]}
+sft_cache: runs/llawco/cpu_study_small_trips_explore_status_tune/sft-cache
+ablate:
+  variants: [base, full, no_filter, no_thought, no_laws]
+  k: []
+  seeds: []
+  study_queries: 0
