@@ -101,9 +101,21 @@ _INVALID_RESULTS = {"hands_full", "unknown_object", "not_holding", "container_fu
                     "nothing_to_transport", "already_delivered", "invalid"}
 
 
-def detect_patterns(rec: EpisodeRecord, agents: tuple[int, ...] | None = None) -> collections.Counter:
+# What a trip to the bed must carry not to count as a small trip (`full_load`): 4, a full container and a
+# full hand (what the study's committed tables used), or 2, full hands, as Carry Full Loads says. With 4, a
+# team that never fetches a container makes only small trips, so the pattern counts transports more than
+# it counts half-empty ones (docs/cpu_study/README.md, eighteenth session).
+FULL_LOADS = (2, 4)
+
+
+def detect_patterns(rec: EpisodeRecord, agents: tuple[int, ...] | None = None,
+                    full_load: int = 4) -> collections.Counter:
     """Counts of each failure pattern that the agents `agents` (None: every agent) show in an episode
-    record: what they did, not what their partner did (a partner's slip is not theirs to learn from)."""
+    record: what they did, not what their partner did (a partner's slip is not theirs to learn from).
+    A transport before the last fifth of the budget that carries fewer than `full_load` targets is a
+    small trip."""
+    if full_load not in FULL_LOADS:
+        raise ValueError(f"full_load must be one of {', '.join(map(str, FULL_LOADS))}, got {full_load!r}")
     watched = set(rec.agents() if agents is None else agents)
     found = collections.Counter()
     late = _late_frame(rec)
@@ -129,7 +141,7 @@ def detect_patterns(rec: EpisodeRecord, agents: tuple[int, ...] | None = None) -
                 explored_before.add(truth["room"])
             if cmd.skill == "go_to" and cmd.arg0 in explored_before:
                 found["wander"] += 1
-            if cmd.skill == "transport" and truth.get("carrying", 4) < 4 and d.frame < late:
+            if cmd.skill == "transport" and truth.get("carrying", full_load) < full_load and d.frame < late:
                 found["small_trips"] += 1
             if result in _INVALID_RESULTS or d.fallback:
                 found["invalid"] += 1
@@ -202,6 +214,8 @@ class RulesAnalyst:
     `thoughts`: `short` (`<law> | <state fact>`, learnable by a small model), `full` (the law's text too),
     or `fact_first` (`<state fact> | <law>`: the fact copied from the observation before the law is chosen,
     so that the law, and the action after it, are written given the fact).
+    `full_load`: what a trip to the bed must carry not to be a small trip: 4 (a full container and a
+    full hand; the study's) or 2 (full hands, as Carry Full Loads says).
     `room_fact`: what the exploring laws' thoughts state: `left` (how many rooms are left to explore) or
     `here` (whether the room the agent is in is fully seen; the exploring laws then also bear on leaving a
     fully seen room, so their thought no longer announces an explore: the fact decides it).
@@ -212,9 +226,13 @@ class RulesAnalyst:
     max_breaks: int = 0
     thoughts: str = "short"
     room_fact: str = "left"
+    full_load: int = 4
 
     def __post_init__(self):
         check_thought_rule(self.room_fact, self.thoughts, "analyst")
+        if self.full_load not in FULL_LOADS:
+            raise ValueError(f"analyst option full_load must be one of {', '.join(map(str, FULL_LOADS))}, "
+                             f"got {self.full_load!r}")
         if self.rank not in RANKS:
             raise ValueError(f"analyst option rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
         if not isinstance(self.max_breaks, int) or self.max_breaks < 0:
@@ -224,7 +242,7 @@ class RulesAnalyst:
 
     def fit(self, records: list[EpisodeRecord], tau: float) -> PatternStats:
         """Learn the pattern medians and the failed / successful counts from the whole collection."""
-        counts = [detect_patterns(r, self.agents) for r in records]
+        counts = [detect_patterns(r, self.agents, self.full_load) for r in records]
         median = {p: float(statistics.median([c.get(p, 0) for c in counts] or [0])) for p in PATTERNS}
         failed, successful = collections.Counter(), collections.Counter()
         n_failed = 0
@@ -241,7 +259,7 @@ class RulesAnalyst:
         """(pattern, count) of the patterns above their median, most frequent first."""
         if self.stats is None:
             raise ValueError("the rules analyst must be fitted to the collection first (RulesAnalyst.fit)")
-        found = detect_patterns(rec, self.agents)
+        found = detect_patterns(rec, self.agents, self.full_load)
         above = [(p, found[p]) for p in PATTERNS if found.get(p, 0) > self.stats.median[p]]
         return sorted(above, key=lambda pn: (-pn[1], PATTERNS.index(pn[0])))
 

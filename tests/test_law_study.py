@@ -55,6 +55,28 @@ def test_patterns_are_the_reflected_agents_own():
     assert alice["re_explore"] == 0 and alice["chatter"] == 0
 
 
+def test_full_hands_are_a_full_load_under_full_load_2():
+    # Two hands full is a full load by Carry Full Loads' own words; one target is a small trip either way;
+    # a trip in the last fifth of the budget (frame 2400 of 3000) is never one. Under the study's rule a busy
+    # two-handed team out-counts one that goes with a single target, so the single trips do not stand out.
+    trips = [_d(0, 1, "transport", carrying=2), _d(0, 2, "transport", carrying=2), _d(0, 3, "transport", carrying=1),
+             _d(0, 4, "transport", carrying=4), _d(0, 5, "transport", carrying=1, frame=2400)]
+    rec = _record("e", 0.5, [_d(0, 0, "grasp_target", 5), *trips])
+    assert detect_patterns(rec, (0,))["small_trips"] == 3  # the study's rule: under 4 targets
+    assert detect_patterns(rec, (0,), full_load=2)["small_trips"] == 1
+    two_handed = [_record(f"t{i}", 0.9, [_d(0, 0, "grasp_target", 5)] + [_d(0, 1 + j, "transport", carrying=2)
+                                                                          for j in range(6)]) for i in range(4)]
+    single = [_record(f"s{i}", 0.3, [_d(0, 0, "grasp_target", 5)] + [_d(0, 1 + j, "transport", carrying=1)
+                                                                      for j in range(5)]) for i in range(2)]
+    for full_load, singles_stand_out in ((4, False), (2, True)):
+        analyst = RulesAnalyst(agents=(0,), full_load=full_load)
+        analyst.fit(two_handed + single, tau=0.6)
+        assert ("less than a full load" in (analyst.failure_reason(single[0]) or "")) == singles_stand_out
+    for bad in (3, 0, "2"):
+        with pytest.raises(ValueError, match="analyst option full_load must be one of 2, 4, got"):
+            make_analyst("rules", full_load=bad)
+
+
 def test_a_reason_names_every_pattern_above_its_median_and_none_without_one():
     plain = [_record(f"p{i}", 0.9, _alice()) for i in range(6)]
     bad = _record("bad", 0.3, _alice(explores=4, messages=3, container=False)

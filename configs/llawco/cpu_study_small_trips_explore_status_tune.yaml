@@ -2,7 +2,9 @@
 # 100000) only: the explore option's status in every menu (cpu_study_tune_explore_status.yaml: the backbone
 # stops looping) and one habit in the majority with enough data (cpu_study_small_trips_tune.yaml:
 # small_trips at 0.6, the others 0.25, 1,536 collected episodes, so that the filter keeps episodes that
-# differ from the rest). The study's thoughts (`<law> | <state fact>`, the room fact the study's).
+# differ from the rest), and small trips counted as Carry Full Loads says (`full_load: 2`: full hands are a
+# full load; under the study's 4 a busy two-handed team out-counts the habit, and the law never ranks).
+# The study's thoughts (`<law> | <state fact>`, the room fact the study's).
 #   llawco collect --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml
 #   llawco backbone --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml  (about 30 min here)
 #   llawco ablate --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml
@@ -21,7 +23,7 @@ backbone:
 tau: 0.6
 k: 5
 answers: texts
-analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0}
+analyst: {kind: rules, rank: lift, thoughts: short, max_breaks: 0, full_load: 2}
 reflect_agents: [0]
 manual_laws: ../laws/manual.yaml
 sft: {lora: false, epochs: 1, batch_size: 8, learning_rate: 0.0001, warmup_steps: 24, max_length: 768, max_steps: 240, seed: 0}
