@@ -113,7 +113,7 @@ def test_laws_rank_by_count_or_lift_and_keep_their_evidence(tmp_path):
     assert back["Prioritize Containers"].provenance == ("g0", "g1")
     with pytest.raises(ValueError, match="rank must be one of count, lift"):
         RulesAnalyst(rank="median")
-    with pytest.raises(ValueError, match=r"unknown option\(s\) \['max_break_rate'\]; allowed: agents, max_breaks"):
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['max_break_rate'\]; allowed: agents, full_load, max_breaks"):
         make_analyst("rules", max_break_rate=0.3)
 
 
