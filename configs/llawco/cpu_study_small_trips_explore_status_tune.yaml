@@ -9,7 +9,10 @@
 #   llawco backbone --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml  (about 30 min here)
 #   llawco ablate --config configs/llawco/cpu_study_small_trips_explore_status_tune.yaml
 # A second draw: backbone.seed=1 backbone.dir=R/backbone1 run_dir=R/seed1 sft_cache=R/seed1/sft-cache,
-# with R=runs/llawco/cpu_study_small_trips_explore_status_tune and traces=R/traces.
+# with R=runs/llawco/cpu_study_small_trips_explore_status_tune and traces=R/traces. The eighteenth session's
+# rows and ceiling: docs/cpu_study/tuning/small_trips06_explore_status_full_load2_*, the ceiling made with
+#   llawco ceiling --config FILE --split train --start 100000 --episodes 512 \
+#       'ablate.variants=[population,base,full,no_filter,no_laws]' 'ablate.k=[1,2,3,5]'
 name: cpu_study_small_trips_explore_status_tune
 run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
 collect:
