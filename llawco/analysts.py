@@ -108,14 +108,18 @@ _INVALID_RESULTS = {"hands_full", "unknown_object", "not_holding", "container_fu
 FULL_LOADS = (2, 4)
 
 
+def _check_full_load(full_load, field: str = "full_load") -> None:
+    if full_load not in FULL_LOADS:
+        raise ValueError(f"{field} must be one of {', '.join(map(str, FULL_LOADS))}, got {full_load!r}")
+
+
 def detect_patterns(rec: EpisodeRecord, agents: tuple[int, ...] | None = None,
                     full_load: int = 4) -> collections.Counter:
     """Counts of each failure pattern that the agents `agents` (None: every agent) show in an episode
     record: what they did, not what their partner did (a partner's slip is not theirs to learn from).
     A transport before the last fifth of the budget that carries fewer than `full_load` targets is a
     small trip."""
-    if full_load not in FULL_LOADS:
-        raise ValueError(f"full_load must be one of {', '.join(map(str, FULL_LOADS))}, got {full_load!r}")
+    _check_full_load(full_load)
     watched = set(rec.agents() if agents is None else agents)
     found = collections.Counter()
     late = _late_frame(rec)
@@ -230,9 +234,7 @@ class RulesAnalyst:
 
     def __post_init__(self):
         check_thought_rule(self.room_fact, self.thoughts, "analyst")
-        if self.full_load not in FULL_LOADS:
-            raise ValueError(f"analyst option full_load must be one of {', '.join(map(str, FULL_LOADS))}, "
-                             f"got {self.full_load!r}")
+        _check_full_load(self.full_load, "analyst option full_load")
         if self.rank not in RANKS:
             raise ValueError(f"analyst option rank must be one of {', '.join(RANKS)}, got {self.rank!r}")
         if not isinstance(self.max_breaks, int) or self.max_breaks < 0:
