@@ -16,6 +16,7 @@ import statistics
 
 from agents.llm.base import Request, Sampling
 from jaxworld import types as T
+from jaxworld.text.menu import EXPLORE_STATUS
 from jaxworld.trace import EpisodeRecord
 from agents.planners import load_template
 from llawco.laws import Law, laws_text, parse_laws
@@ -220,9 +221,10 @@ class RulesAnalyst:
     so that the law, and the action after it, are written given the fact).
     `full_load`: what a trip to the bed must carry not to be a small trip: 4 (a full container and a
     full hand; the study's) or 2 (full hands, as Carry Full Loads says).
-    `room_fact`: what the exploring laws' thoughts state: `left` (how many rooms are left to explore) or
-    `here` (whether the room the agent is in is fully seen; the exploring laws then also bear on leaving a
-    fully seen room, so their thought no longer announces an explore: the fact decides it).
+    `room_fact`: what the exploring laws' thoughts state: `left` (how many rooms are left to explore),
+    `here` (whether the room the agent is in is fully seen, the `here:` line's word; the exploring laws then
+    also bear on leaving a fully seen room, so their thought no longer announces an explore: the fact
+    decides it), or `status` (the same, in the explore option's words: `fully explored`; see state_fact).
     """
 
     agents: tuple[int, ...] | None = None
@@ -326,7 +328,7 @@ class RulesAnalyst:
 
     def law_for(self, action: str, observation: str, laws: list[Law]) -> Law | None:
         """The law of the set that bears on the action taken in this observation, under `room_fact`."""
-        return relevant_law(action, laws, observation if self.room_fact == "here" else None)
+        return relevant_law(action, laws, observation if self.room_fact in _ROOM_HERE_FACTS else None)
 
     def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0,
                 thought: str = "") -> str:
@@ -408,9 +410,13 @@ _HERE_STATUS = re.compile(r"^here: [^\n]*?\) (all|part|none):", re.M)
 # The `here:` line's own word, so that the fact is a copy, not a rewording (docs/cpu_study/README.md
 # compares the two).
 _HERE_FACT = {"all": "here all", "part": "here part", "none": "here none"}
+# The explore option's words for the same status (a menu with the explore option's status ends that option
+# with them): they occur once in such a prompt, where the `here:` word is one of a line of status words.
+_STATUS_FACT = {s.name.lower(): EXPLORE_STATUS[s] for s in T.RoomStatus}
 _OBJECT = re.compile(r"<[^<>\[\]]+>")
 _EXPLORING = ("re_explore", "redundant_explore")
-ROOM_FACTS = ("left", "here")
+ROOM_FACTS = ("left", "here", "status")
+_ROOM_HERE_FACTS = ("here", "status")  # the room facts that state the room the agent is in
 
 
 def _here_status(observation: str) -> str | None:
@@ -436,7 +442,10 @@ def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -
     whether time is short (the last fifth of the budget, as the `left_in_hand` detector counts it). Facts
     are read or compared, never computed: a small model copies "holding 1 target" from the hands it is
     shown, but a frame count to subtract came out as one memorised number for every state. With
-    `room_fact: here` the exploring laws state whether the room the agent is in is fully seen instead."""
+    `room_fact: here` the exploring laws state whether the room the agent is in is fully seen instead, as
+    the `here:` line's word (`here all`); with `status`, in the explore option's words (`fully explored`),
+    which occur once in a prompt whose menu names the explore option's status, next to the answer (the
+    `here:` word is one of a line of status words; docs/cpu_study/README.md)."""
     if room_fact not in ROOM_FACTS:
         raise ValueError(f"room_fact must be one of {', '.join(ROOM_FACTS)}, got {room_fact!r}")
     hold = _HOLD.search(observation)
@@ -449,9 +458,9 @@ def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -
         if not n and not container:
             return "hands empty"
         return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
-    here = _here_status(observation) if room_fact == "here" and pattern in _EXPLORING else None
+    here = _here_status(observation) if room_fact in _ROOM_HERE_FACTS and pattern in _EXPLORING else None
     if here:
-        return _HERE_FACT[here]
+        return (_HERE_FACT if room_fact == "here" else _STATUS_FACT)[here]
     if pattern in ("redundant_explore", "re_explore", "wander", "idle", "chatter") and statuses:
         left = sum(s != "all" for s in statuses)
         return f"{left} room{'s' if left != 1 else ''} left to explore"

@@ -3,15 +3,17 @@ idealised-imitation ceiling (habit mixes played in JAX)."""
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
 import yaml
 
+from agents.harness import Harness
 from jaxworld import episodes, rollout
 from jaxworld import types as T
 from jaxworld.policies.population import HABITS, Population
-from jaxworld.trace import Choice, Command, DecisionRecord, EpisodeRecord, Message
+from jaxworld.trace import Choice, Command, DecisionRecord, EpisodeRecord, Message, load_records
 from llawco import stages
 from llawco.analysts import LLMAnalyst, RulesAnalyst, detect_patterns, make_analyst, relevant_law, state_fact
 from llawco.inference import LLawCoPlanner
@@ -182,10 +184,46 @@ def test_room_fact_here_makes_the_exploring_thought_decide_between_exploring_and
     assert RulesAnalyst().reflect("", seen, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
     assert RulesAnalyst().reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
         "Remember Explored Rooms | 2 rooms left to explore"
-    with pytest.raises(ValueError, match="analyst option room_fact must be one of left, here, got 'there'"):
+    with pytest.raises(ValueError, match="analyst option room_fact must be one of left, here, status, got 'there'"):
         RulesAnalyst(room_fact="there")
-    with pytest.raises(ValueError, match="room_fact must be one of left, here, got 'there'"):
+    with pytest.raises(ValueError, match="room_fact must be one of left, here, status, got 'there'"):
         state_fact(OBS, "re_explore", "there")
+
+
+def test_room_fact_status_states_the_room_in_the_explore_options_words(tmp_path):
+    """`room_fact: status`: the exploring laws' thoughts state the room the agent is in as the explore option
+    of a menu with the explore option's status ends (`fully explored`), words that occur once in such a
+    prompt; the laws bear on the same steps as under `here`. With `here`, the tuned model wrote "here part"
+    before explores of fully seen rooms: the `here:` word is one of a line of status words."""
+    laws = [Law("Remember Explored Rooms", "Do not explore a room you have already explored."),
+            Law("Go Where the Work Is", "Do not walk into rooms you have fully seen.")]
+    status, here = RulesAnalyst(room_fact="status"), RulesAnalyst(room_fact="here")
+    seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
+    unseen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) none:")
+    assert status.reflect("", OBS, "explore current room <Bedroom> (4000)", laws) == \
+        "Remember Explored Rooms | partly explored"
+    assert status.reflect("", seen, "go to <Office> (5000)", laws) == "Remember Explored Rooms | fully explored"
+    assert state_fact(unseen, "re_explore", "status") == "not explored"
+    for obs, action in ((OBS, "explore current room <Bedroom> (4000)"), (seen, "go to <Office> (5000)"),
+                        (OBS, "go to <Office> (5000)"), (seen, "transport objects I'm holding to the bed")):
+        assert status.law_for(action, obs, laws) == here.law_for(action, obs, laws)
+    assert status.reflect("", OBS, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
+    # On real prompts with the explore option's status, the fact is the explore option's own ending.
+    cfg = {"name": "collect", "split": "tdw24-train", "episodes": 2, "batch_size": 2, "style": "compact",
+           "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
+           "world": {"max_frames": 400, "move_frames": 6}, "output": str(tmp_path / "status"),
+           "explore_status": True}
+    Harness(cfg, {}).run(progress=False)
+    facts = set()
+    for rec in load_records(cfg["output"]):
+        for d in rec.decisions:
+            fact = state_fact(d.prompt, "re_explore", "status")
+            assert re.search(rf"^[A-Z]+\. explore current room <\w+> \(\d+\), {fact}$", d.prompt, re.M)
+            facts.add(fact)
+    assert {"partly explored", "fully explored"} <= facts
+    planner = LLawCoPlanner(law_set=laws, constrained=True, room_fact="status")
+    assert planner.observed_thoughts(seen) == ("Remember Explored Rooms | fully explored",
+                                               "Go Where the Work Is | 2 rooms left to explore")
 
 
 def test_fact_first_thoughts_copy_the_fact_before_the_law_is_chosen():
