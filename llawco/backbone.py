@@ -60,6 +60,12 @@ class BackboneConfig(Section):
     # give the study's analyst options here too, so that the backbone writes the thoughts SFT will teach.
     room_fact: Literal[ROOM_FACTS] = "left"
     thoughts: Literal[THOUGHT_FORMS] = "short"
+    # Which law a law-format row cites: `pool`, the law of the whole pool that bears on the action (always
+    # put in the drawn subset, so the cited law follows from the action alone), or `drawn`, the one of the
+    # drawn subset that does (a row where none does stays a ReAct row): the law cited before an explore
+    # then depends on which laws the prompt lists, as in SFT, whose law set has no law of the pool's
+    # before it (docs/cpu_study).
+    law_choice: Literal["pool", "drawn"] = "pool"
     # The share of rows whose menu loses a drawn number of the options not chosen (the rest relettered in
     # order), so that how long a menu is no longer tells which kind of answer it gets: a model cloned on the
     # full menus learns that shortcut and explores a fully seen room again and again (docs/cpu_study).
@@ -77,7 +83,7 @@ class BackboneConfig(Section):
 
 # Options added after the committed study: at these defaults they stay out of the backbone's cache key and
 # the pipeline's config hash, so that what the study built and recorded keeps its key and hash.
-ADDED_AT_DEFAULT = {"menu_dropout": 0.0, "thoughts": "short"}
+ADDED_AT_DEFAULT = {"menu_dropout": 0.0, "thoughts": "short", "law_choice": "pool"}
 
 
 def law_pool(manual_laws: str | None = None) -> list[Law]:
@@ -108,12 +114,13 @@ def drop_options(prompt: str, menu_lines: str, letter: str, rng: random.Random) 
 def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] | None = None,
                    prompt_dir: str | None = None, max_examples: int | None = None, seed: int = 0,
                    law_share: float = 0.0, laws: list[Law] | None = None, room_fact: str = "left",
-                   menu_dropout: float = 0.0, thoughts: str = "short") -> list[dict]:
+                   menu_dropout: float = 0.0, thoughts: str = "short", law_choice: str = "pool") -> list[dict]:
     """SFT rows (system, user, assistant) from every traced decision with a prompt whose action is on its
     menu: the ReAct prompt and the option chosen; or, for a drawn share `law_share` of the decisions, the
     law planner's prompt with a drawn subset of `laws` and the answer `Thought: <law> | <fact>` then the
     option (when a law of the subset bears on the action; the rules analyst's thought with `room_fact` and
-    `thoughts`).
+    `thoughts`). `law_choice`: the law of the whole pool that bears on the action, put in the subset
+    (`pool`), or the law of the drawn subset that does (`drawn`).
     A drawn share `menu_dropout` of the rows shows a shorter menu that still lists the option chosen
     (drop_options). At most `max_examples`, drawn with `seed`."""
     react = LLMPlanner(answers=answers, prompt_dir=prompt_dir)
@@ -139,12 +146,18 @@ def imitation_rows(traces: str, answers: str = "texts", agents: tuple[int, ...] 
                     answer = shorter[1] if answers == "letters" else answer
             user, content = react.user_prompt(prompt, d.agent), answer
             if laws and rng.random() < law_share:
-                # The law that bears on the action, among up to four others, in a drawn order.
-                law = thinker.law_for(d.choice.text, prompt, laws)
-                others = [l for l in laws if l is not law]
-                subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
+                if law_choice == "drawn":
+                    # One to five laws of the pool in a drawn order, and the one of them that bears on the action.
+                    subset = rng.sample(laws, rng.randint(1, min(5, len(laws))))
+                    law = thinker.law_for(d.choice.text, prompt, subset)
+                else:
+                    # The law that bears on the action, among up to four others, in a drawn order.
+                    law = thinker.law_for(d.choice.text, prompt, laws)
+                    others = [l for l in laws if l is not law]
+                    subset = rng.sample(others, rng.randint(0 if law else 1, min(4, len(others))))
+                    if law is not None:
+                        subset.insert(rng.randint(0, len(subset)), law)
                 if law is not None:
-                    subset.insert(rng.randint(0, len(subset)), law)
                     user = law_planner.user_prompt(prompt, d.agent, subset)
                     content = f"Thought: {thinker.reflect('', prompt, d.choice.text, subset)}\nAction: {answer}"
             rows.append({"episode_id": rec.episode_id, "agent": d.agent,
@@ -173,7 +186,7 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
                            extra_texts=tuple(law_lines))
     rows = imitation_rows(traces, cfg["answers"], tuple(cfg["agents"]) if cfg["agents"] is not None else None,
                           prompt_dir, cfg["max_examples"], cfg["seed"], cfg["law_share"], laws, cfg["room_fact"],
-                          cfg.get("menu_dropout", 0.0), thoughts)
+                          cfg.get("menu_dropout", 0.0), thoughts, cfg.get("law_choice", "pool"))
     data = imitation_data(out)
     stages._write_jsonl(data, rows)
     train(SFTConfig(**{**cfg["sft"], "model": base, "data": data, "output": out, "lora": False, "seed": cfg["seed"]}))

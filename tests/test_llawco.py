@@ -472,6 +472,39 @@ def test_backbone_law_rows_follow_the_thought_order(traces):
         BackboneConfig.model_validate({"thoughts": "backwards"})
 
 
+def test_backbone_law_rows_cite_the_law_their_prompt_lists_under_law_choice_drawn(traces):
+    """`backbone.law_choice: drawn`: a law-format row cites the law of its drawn subset that bears on the
+    action, so an explore cites Remember Explored Rooms when Divide the Rooms is not listed (as in SFT on
+    a law set without it) and Divide the Rooms when it is; under `pool` an explore always cites Divide
+    the Rooms, the pool's first law for it. Every cited law is one the row's prompt lists."""
+    from llawco.analysts import RULE_LAWS, relevant_law
+    from llawco.backbone import ADDED_AT_DEFAULT, BackboneConfig, imitation_rows
+    from llawco.laws import Law, cited_law
+
+    pool = [Law(*RULE_LAWS[p]) for p in ("redundant_explore", "re_explore", "wander", "no_container", "invalid")]
+    drawn = imitation_rows(traces, "texts", law_share=1.0, laws=pool, room_fact="status", law_choice="drawn")
+    by_pool = imitation_rows(traces, "texts", law_share=1.0, laws=pool, room_fact="status")
+    assert by_pool == imitation_rows(traces, "texts", law_share=1.0, laws=pool, room_fact="status", law_choice="pool")
+    before_explores = {"drawn": collections.Counter(), "pool": collections.Counter()}
+    for kind, rows in (("drawn", drawn), ("pool", by_pool)):
+        for r in rows:
+            user, answer = r["messages"][1]["content"], r["messages"][2]["content"]
+            if not answer.startswith("Thought: "):
+                assert "Laws to follow" not in user
+                continue
+            listed = [l for l in pool if f"- {l.name}: " in user]
+            thought, action = answer[len("Thought: "):].split("\nAction: ")
+            law = cited_law(thought, listed)
+            assert law is not None and law == relevant_law(action, listed, user), (thought, user)
+            if action.startswith("explore"):
+                before_explores[kind][law.name] += 1
+    assert before_explores["drawn"]["Remember Explored Rooms"] and before_explores["drawn"]["Divide the Rooms"]
+    assert set(before_explores["pool"]) == {"Divide the Rooms"}
+    assert BackboneConfig().law_choice == ADDED_AT_DEFAULT["law_choice"] == "pool"
+    with pytest.raises(ValueError, match="law_choice"):
+        BackboneConfig.model_validate({"law_choice": "any"})
+
+
 def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):
     """A tiny backbone built by behaviour cloning loads and plays through the harness (no quality claim)."""
     from llawco import backbone
