@@ -440,7 +440,7 @@ def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_obs
         LLawCoPlanner(law_set=laws, thought_decoding="observed")
     with pytest.raises(ValueError, match="thought_decoding must be one of free, observed, got 'guess'"):
         LLawCoPlanner(law_set=laws, constrained=True, thought_decoding="guess")
-    with pytest.raises(ValueError, match="planner llawco option room_fact must be one of left, here, got 'there'"):
+    with pytest.raises(ValueError, match="planner llawco option room_fact must be one of left, here, status, got 'there'"):
         LLawCoPlanner(law_set=laws, constrained=True, room_fact="there")
     with pytest.raises(ValueError, match="planner llawco option thoughts must be one of full, short, fact_first, got 'long'"):
         LLawCoPlanner(law_set=laws, constrained=True, thoughts="long")
