@@ -13,6 +13,9 @@
 # rows and ceiling: docs/cpu_study/tuning/small_trips06_explore_status_full_load2_*, the ceiling made with
 #   llawco ceiling --config FILE --split train --start 100000 --episodes 512 \
 #       'ablate.variants=[population,base,full,no_filter,no_laws]' 'ablate.k=[1,2,3,5]'
+# The nineteenth session's rows (seed 0): backbone.room_fact=here analyst.room_fact=here, and
+# backbone.room_fact=status analyst.room_fact=status backbone.law_choice=drawn (each with its own run_dir,
+# backbone.dir and sft_cache): docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_*.
 name: cpu_study_small_trips_explore_status_tune
 run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
 collect:
