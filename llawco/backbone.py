@@ -62,9 +62,9 @@ class BackboneConfig(Section):
     thoughts: Literal[THOUGHT_FORMS] = "short"
     # Which law a law-format row cites: `pool`, the law of the whole pool that bears on the action (always
     # put in the drawn subset, so the cited law follows from the action alone), or `drawn`, the one of the
-    # drawn subset that does (a row where none does stays a ReAct row): the law cited before an explore
-    # then depends on which laws the prompt lists, as in SFT, whose law set has no law of the pool's
-    # before it (docs/cpu_study).
+    # drawn subset that does (a row where none does stays a ReAct row). Under `pool` an explore always
+    # cites Divide the Rooms, so the backbone never sees Remember Explored Rooms before an explore, where
+    # SFT on a law set without Divide the Rooms puts it (docs/cpu_study).
     law_choice: Literal["pool", "drawn"] = "pool"
     # The share of rows whose menu loses a drawn number of the options not chosen (the rest relettered in
     # order), so that how long a menu is no longer tells which kind of answer it gets: a model cloned on the
