@@ -328,7 +328,7 @@ class RulesAnalyst:
 
     def law_for(self, action: str, observation: str, laws: list[Law]) -> Law | None:
         """The law of the set that bears on the action taken in this observation, under `room_fact`."""
-        return relevant_law(action, laws, observation if self.room_fact in _ROOM_HERE_FACTS else None)
+        return relevant_law(action, laws, observation if self.room_fact in _ROOM_WORDS else None)
 
     def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0,
                 thought: str = "") -> str:
@@ -415,8 +415,9 @@ _HERE_FACT = {"all": "here all", "part": "here part", "none": "here none"}
 _STATUS_FACT = {s.name.lower(): EXPLORE_STATUS[s] for s in T.RoomStatus}
 _OBJECT = re.compile(r"<[^<>\[\]]+>")
 _EXPLORING = ("re_explore", "redundant_explore")
-ROOM_FACTS = ("left", "here", "status")
-_ROOM_HERE_FACTS = ("here", "status")  # the room facts that state the room the agent is in
+# The room facts that state the room the agent is in, and the words each writes for its status.
+_ROOM_WORDS = {"here": _HERE_FACT, "status": _STATUS_FACT}
+ROOM_FACTS = ("left", *_ROOM_WORDS)
 
 
 def _here_status(observation: str) -> str | None:
@@ -458,9 +459,9 @@ def state_fact(observation: str, pattern: str | None, room_fact: str = "left") -
         if not n and not container:
             return "hands empty"
         return f"holding {n} target{'s' if n != 1 else ''}" + (" in a container" if container else "")
-    here = _here_status(observation) if room_fact in _ROOM_HERE_FACTS and pattern in _EXPLORING else None
+    here = _here_status(observation) if room_fact in _ROOM_WORDS and pattern in _EXPLORING else None
     if here:
-        return (_HERE_FACT if room_fact == "here" else _STATUS_FACT)[here]
+        return _ROOM_WORDS[room_fact][here]
     if pattern in ("redundant_explore", "re_explore", "wander", "idle", "chatter") and statuses:
         left = sum(s != "all" for s in statuses)
         return f"{left} room{'s' if left != 1 else ''} left to explore"
