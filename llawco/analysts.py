@@ -217,8 +217,9 @@ class RulesAnalyst:
     how much more failed than successful episodes show it (`lift`).
     `max_breaks`: how many laws an aligned episode may break (a law is broken when its pattern counts).
     `thoughts`: `short` (`<law> | <state fact>`, learnable by a small model), `full` (the law's text too),
-    or `fact_first` (`<state fact> | <law>`: the fact copied from the observation before the law is chosen,
-    so that the law, and the action after it, are written given the fact).
+    `fact_first` (`<state fact> | <law>`: the fact copied from the observation before the law is chosen,
+    so that the law, and the action after it, are written given the fact), or `law` (the law's name
+    alone: nothing to copy, the thought is the choice of law; the fact is left to the prompt).
     `full_load`: what a trip to the bed must carry not to be a small trip: 4 (a full container and a
     full hand; the study's) or 2 (full hands, as Carry Full Loads says).
     `room_fact`: what the exploring laws' thoughts state: `left` (how many rooms are left to explore),
@@ -340,7 +341,7 @@ class RulesAnalyst:
         return cite(law, observation, self.room_fact, self.thoughts)
 
 
-THOUGHT_FORMS = ("full", "short", "fact_first")
+THOUGHT_FORMS = ("full", "short", "fact_first", "law")
 NO_LAW = "No law bears on this"
 
 
@@ -355,7 +356,7 @@ def check_thought_rule(room_fact: str, thoughts: str, owner: str) -> None:
 
 def cite(law: Law, observation: str, room_fact: str = "left", thoughts: str = "short") -> str:
     """The thought citing `law` in a state: `<law> | <the fact the observation shows for it>` (`short`),
-    with the law's text too (`full`), or the fact first (`fact_first`). Reflection writes it for the law that
+    with the law's text too (`full`), the fact first (`fact_first`), or the name alone (`law`). Reflection writes it for the law that
     bears on the action; the law planner's `thought_decoding: observed` offers it for every law of its
     prompt."""
     fact = state_fact(observation, pattern_of(law), room_fact)
@@ -363,7 +364,10 @@ def cite(law: Law, observation: str, room_fact: str = "left", thoughts: str = "s
 
 
 def write_thought(law: str, fact: str, thoughts: str = "short") -> str:
-    """A thought from a law's name (or name and text) and a fact, in the order `thoughts` writes them."""
+    """A thought from a law's name (or name and text) and a fact, in the order `thoughts` writes them
+    (`law`: the name alone, the fact left out)."""
+    if thoughts == "law":
+        return law
     return f"{fact} | {law}" if thoughts == "fact_first" else f"{law} | {fact}"
 
 

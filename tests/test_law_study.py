@@ -442,9 +442,9 @@ def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_obs
         LLawCoPlanner(law_set=laws, constrained=True, thought_decoding="guess")
     with pytest.raises(ValueError, match="planner llawco option room_fact must be one of left, here, status, got 'there'"):
         LLawCoPlanner(law_set=laws, constrained=True, room_fact="there")
-    with pytest.raises(ValueError, match="planner llawco option thoughts must be one of full, short, fact_first, got 'long'"):
+    with pytest.raises(ValueError, match="planner llawco option thoughts must be one of full, short, fact_first, law, got 'long'"):
         LLawCoPlanner(law_set=laws, constrained=True, thoughts="long")
-    with pytest.raises(ValueError, match="analyst option thoughts must be one of full, short, fact_first, got 'long'"):
+    with pytest.raises(ValueError, match="analyst option thoughts must be one of full, short, fact_first, law, got 'long'"):
         RulesAnalyst(thoughts="long")
     # The pipeline gives the planner the analyst's fact rule, so that the offered thoughts are reflection's.
     study = pipeline.load_pipeline_config(os.path.join(ROOT, "configs", "llawco", "cpu_study.yaml"), ["analyst.room_fact=here", "eval.overrides=[agents.0.options.thought_decoding=observed]"])
