@@ -15,7 +15,7 @@ from jaxworld import types as T
 from jaxworld.policies.population import HABITS, Population
 from jaxworld.trace import Choice, Command, DecisionRecord, EpisodeRecord, Message, load_records
 from llawco import stages
-from llawco.analysts import LLMAnalyst, RulesAnalyst, detect_patterns, make_analyst, relevant_law, state_fact
+from llawco.analysts import LLMAnalyst, RulesAnalyst, cite, detect_patterns, make_analyst, relevant_law, state_fact
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, cited_law, load_laws, save_laws
 from llawco.traces import episode_text
@@ -247,6 +247,26 @@ def test_fact_first_thoughts_copy_the_fact_before_the_law_is_chosen():
     planner = LLawCoPlanner(law_set=laws, constrained=True, room_fact="here", thoughts="fact_first")
     assert planner.observed_thoughts(seen) == ("here all | Remember Explored Rooms",
                                                "2 rooms left to explore | Go Where the Work Is")
+
+
+def test_law_thoughts_name_the_law_alone():
+    """`thoughts: law` writes the law's name alone: nothing is copied from the prompt, the thought is the
+    choice of law (the one the short form cites), and the action after it reads the state from the prompt.
+    A step no law bears on still cites none; the planner offers the names in its laws' order."""
+    laws = [Law("Remember Explored Rooms", "Do not explore a room you have already explored."),
+            Law("Go Where the Work Is", "Do not walk into rooms you have fully seen.")]
+    seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
+    named, short = RulesAnalyst(room_fact="status", thoughts="law"), RulesAnalyst(room_fact="status")
+    steps = [(seen, "go to <Office> (5000)"), (OBS, "explore current room <Bedroom> (4000)"),
+             (OBS, "transport objects I'm holding to the bed")]
+    for observation, action in steps:
+        thought, full = named.reflect("", observation, action, laws), short.reflect("", observation, action, laws)
+        assert " | " not in thought and full.split(" | ")[0] == thought
+        assert cited_law(thought, laws) is cited_law(full, laws)
+    assert named.reflect("", OBS, "transport objects I'm holding to the bed", laws) == "No law bears on this"
+    assert cite(laws[1], seen, "status", "law") == "Go Where the Work Is"
+    planner = LLawCoPlanner(law_set=laws, constrained=True, room_fact="status", thoughts="law")
+    assert planner.observed_thoughts(seen) == ("Remember Explored Rooms", "Go Where the Work Is")
 
 
 def test_reflect_drops_and_counts_steps_that_fit_no_law(tmp_path):

@@ -447,8 +447,9 @@ def test_backbone_law_rows_follow_the_room_fact_rule(traces):
 
 
 def test_backbone_law_rows_follow_the_thought_order(traces):
-    """`backbone.thoughts: fact_first`: the law-format rows write `<fact> | <law>`, the same rows otherwise
-    (same draws, same laws cited); the default leaves the rows, and the cache key, as they were."""
+    """`backbone.thoughts: fact_first`: the law-format rows write `<fact> | <law>`, and `law` the law's name
+    alone, the same rows otherwise (same draws, same laws cited); the default leaves the rows, and the
+    cache key, as they were."""
     from llawco.analysts import RULE_LAWS
     from llawco.backbone import ADDED_AT_DEFAULT, BackboneConfig, imitation_rows
     from llawco.laws import Law
@@ -456,15 +457,18 @@ def test_backbone_law_rows_follow_the_thought_order(traces):
     laws = [Law(*RULE_LAWS[p]) for p in ("re_explore", "wander", "no_container", "invalid")]
     first = imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here", thoughts="fact_first")
     plain = imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here")
+    named = imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here", thoughts="law")
     assert imitation_rows(traces, "texts", law_share=1.0, laws=laws, room_fact="here", thoughts="short") == plain
     flipped = 0
-    for a, b in zip(first, plain):
-        fa, fb = a["messages"][2]["content"], b["messages"][2]["content"]
+    for a, b, c in zip(first, plain, named):
+        assert a["messages"][:2] == b["messages"][:2] == c["messages"][:2]
+        fa, fb, fc = (r["messages"][2]["content"] for r in (a, b, c))
         if not fb.startswith("Thought: "):
-            assert fa == fb
+            assert fa == fb == fc
             continue
         (law, fact), rest = fb.split("\nAction: ", 1)[0][len("Thought: "):].split(" | "), fb.split("\nAction: ", 1)[1]
         assert fa == f"Thought: {fact} | {law}\nAction: {rest}"
+        assert fc == f"Thought: {law}\nAction: {rest}"
         flipped += 1
     assert flipped > 0
     assert BackboneConfig().thoughts == ADDED_AT_DEFAULT["thoughts"] == "short"
