@@ -16,6 +16,9 @@
 # The nineteenth session's rows (seed 0): backbone.room_fact=here analyst.room_fact=here, and
 # backbone.room_fact=status analyst.room_fact=status backbone.law_choice=drawn (each with its own run_dir,
 # backbone.dir and sft_cache): docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_*.
+# The twentieth session's (seed 0), each with the status + drawn options above: backbone.thoughts=law
+# analyst.thoughts=law (the law alone in the thought), and backbone.model.layers=8 (about 55 min here):
+# docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_{law_thoughts,8layers}_*.
 name: cpu_study_small_trips_explore_status_tune
 run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
 collect:
