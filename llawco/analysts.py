@@ -356,9 +356,9 @@ def check_thought_rule(room_fact: str, thoughts: str, owner: str) -> None:
 
 def cite(law: Law, observation: str, room_fact: str = "left", thoughts: str = "short") -> str:
     """The thought citing `law` in a state: `<law> | <the fact the observation shows for it>` (`short`),
-    with the law's text too (`full`), the fact first (`fact_first`), or the name alone (`law`). Reflection writes it for the law that
-    bears on the action; the law planner's `thought_decoding: observed` offers it for every law of its
-    prompt."""
+    with the law's text too (`full`), the fact first (`fact_first`), or the name alone (`law`). Reflection
+    writes it for the law that bears on the action; the law planner's `thought_decoding: observed` offers it
+    for every law of its prompt."""
     fact = state_fact(observation, pattern_of(law), room_fact)
     return write_thought(law.name if thoughts != "full" else f"{law.name}: {law.description}", fact, thoughts)
 
