@@ -69,3 +69,16 @@ def tiny_model(tmp_path_factory):
 
     return make_tiny_model(str(tmp_path_factory.mktemp("tiny-model")), episodes=8, rounds=12, vocab_size=1024,
                            hidden=64, layers=2)
+
+
+@pytest.fixture(scope="session")
+def explore_status_traces(tmp_path_factory):
+    """Two heuristic episodes traced with the explore option's status in every menu: (config, folder)."""
+    from agents.harness import Harness
+
+    cfg = {"name": "collect", "split": "tdw24-train", "episodes": 2, "batch_size": 2, "style": "compact",
+           "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
+           "world": {"max_frames": 400, "move_frames": 6},
+           "output": str(tmp_path_factory.mktemp("explore-status") / "traces"), "explore_status": True}
+    Harness(cfg, {}).run(progress=False)
+    return cfg, cfg["output"]

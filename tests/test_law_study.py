@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.harness import Harness
 from jaxworld import episodes, rollout
 from jaxworld import types as T
 from jaxworld.policies.population import HABITS, Population
@@ -190,7 +189,7 @@ def test_room_fact_here_makes_the_exploring_thought_decide_between_exploring_and
         state_fact(OBS, "re_explore", "there")
 
 
-def test_room_fact_status_states_the_room_in_the_explore_options_words(tmp_path):
+def test_room_fact_status_states_the_room_in_the_explore_options_words(explore_status_traces):
     """`room_fact: status`: the exploring laws' thoughts state the room the agent is in as the explore option
     of a menu with the explore option's status ends (`fully explored`), words that occur once in such a
     prompt; the laws bear on the same steps as under `here`. With `here`, the tuned model wrote "here part"
@@ -209,13 +208,8 @@ def test_room_fact_status_states_the_room_in_the_explore_options_words(tmp_path)
         assert status.law_for(action, obs, laws) == here.law_for(action, obs, laws)
     assert status.reflect("", OBS, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
     # On real prompts with the explore option's status, the fact is the explore option's own ending.
-    cfg = {"name": "collect", "split": "tdw24-train", "episodes": 2, "batch_size": 2, "style": "compact",
-           "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
-           "world": {"max_frames": 400, "move_frames": 6}, "output": str(tmp_path / "status"),
-           "explore_status": True}
-    Harness(cfg, {}).run(progress=False)
     facts = set()
-    for rec in load_records(cfg["output"]):
+    for rec in load_records(explore_status_traces[1]):
         for d in rec.decisions:
             fact = state_fact(d.prompt, "re_explore", "status")
             assert re.search(rf"^[A-Z]+\. explore current room <\w+> \(\d+\), {fact}$", d.prompt, re.M)

@@ -706,23 +706,18 @@ def test_behaviour_counts_re_explores_and_loops(tmp_path, traces):
     assert 0 <= real["loops"] <= real["re_explores"] <= real["explores"] and real["transports"] > 0
 
 
-def test_explore_status_reaches_every_traced_menu(tmp_path):
+def test_explore_status_reaches_every_traced_menu(explore_status_traces):
     """`explore_status: true` in an eval config: the JAX seats' traced prompts and choices name the room's
     status on the explore option; left at its default it leaves the config's hash as it was."""
     import re
 
     from agents.config import validate_eval_config
-    from agents.harness import Harness
     from agents.results import config_hash
     from jaxworld.trace import load_records
 
-    cfg = {"name": "collect", "split": "tdw24-train", "episodes": 2, "batch_size": 2, "style": "compact",
-           "agents": [{"planner": "heuristic"}, {"planner": "heuristic"}], "trace_jax_prompts": True,
-           "world": {"max_frames": 400, "move_frames": 6}, "output": str(tmp_path / "status"),
-           "explore_status": True}
-    Harness(cfg, {}).run(progress=False)
+    cfg, folder = explore_status_traces
     explores = 0
-    for rec in load_records(cfg["output"]):
+    for rec in load_records(folder):
         for d in rec.decisions:
             here = re.search(r"^here: .*?\) (all|part|none):", d.prompt, re.M).group(1)
             word = {"all": "fully explored", "part": "partly explored", "none": "not explored"}[here]
