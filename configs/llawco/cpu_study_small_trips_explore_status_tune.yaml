@@ -19,6 +19,9 @@
 # The twentieth session's (seed 0), each with the status + drawn options above: backbone.thoughts=law
 # analyst.thoughts=law (the law alone in the thought), and backbone.model.layers=8 (about 55 min here):
 # docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_{law_thoughts,8layers}_*.
+# The twenty-first session's, with the same options: backbone.model.layers=8 backbone.seed=1 (the second
+# draw), and backbone.sft.max_length=1024 sft.max_length=1024 (whole law prompts in training, seed 0):
+# docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_{8layers_seed1,maxlen1024}_*.
 name: cpu_study_small_trips_explore_status_tune
 run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
 collect:
