@@ -73,7 +73,8 @@ def tiny_model(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def explore_status_traces(tmp_path_factory):
-    """Two heuristic episodes traced with the explore option's status in every menu: (config, folder)."""
+    """Two heuristic episodes traced with the explore option's status in every menu: the run's config (the
+    traces are in its `output`)."""
     from agents.harness import Harness
 
     cfg = {"name": "collect", "split": "tdw24-train", "episodes": 2, "batch_size": 2, "style": "compact",
@@ -81,4 +82,4 @@ def explore_status_traces(tmp_path_factory):
            "world": {"max_frames": 400, "move_frames": 6},
            "output": str(tmp_path_factory.mktemp("explore-status") / "traces"), "explore_status": True}
     Harness(cfg, {}).run(progress=False)
-    return cfg, cfg["output"]
+    return cfg

@@ -209,7 +209,7 @@ def test_room_fact_status_states_the_room_in_the_explore_options_words(explore_s
     assert status.reflect("", OBS, "go to <Office> (5000)", laws) == "Go Where the Work Is | 2 rooms left to explore"
     # On real prompts with the explore option's status, the fact is the explore option's own ending.
     facts = set()
-    for rec in load_records(explore_status_traces[1]):
+    for rec in load_records(explore_status_traces["output"]):
         for d in rec.decisions:
             fact = state_fact(d.prompt, "re_explore", "status")
             assert re.search(rf"^[A-Z]+\. explore current room <\w+> \(\d+\), {fact}$", d.prompt, re.M)

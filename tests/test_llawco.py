@@ -715,9 +715,9 @@ def test_explore_status_reaches_every_traced_menu(explore_status_traces):
     from agents.results import config_hash
     from jaxworld.trace import load_records
 
-    cfg, folder = explore_status_traces
+    cfg = explore_status_traces
     explores = 0
-    for rec in load_records(folder):
+    for rec in load_records(cfg["output"]):
         for d in rec.decisions:
             here = re.search(r"^here: .*?\) (all|part|none):", d.prompt, re.M).group(1)
             word = {"all": "fully explored", "part": "partly explored", "none": "not explored"}[here]
