@@ -48,6 +48,13 @@ def load_template(name: str, prompt_dir: str | None = None) -> string.Template:
         raise ValueError(f"prompt template {path!r} not found") from None
 
 
+def action_line_start(answer: str) -> int | None:
+    """Where the answer's first `Action:` line starts (its leading blanks included), as `split_thought`
+    reads it; None when there is none."""
+    act = _ACTION_LINE.search(answer or "")
+    return None if act is None else act.start()
+
+
 def split_thought(answer: str) -> tuple[str, str]:
     """(thought, action part) of an answer written as `Thought: ... Action: ...`; else ("", answer).
 

@@ -37,7 +37,7 @@ from agents.planners import LLMPlanner
 from agents.results import describe_machine, git_revision, machine, package_versions
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
-from llawco.sft import ROWS_FILE
+from llawco.sft import ROWS_FILE, without_added_defaults
 from llawco.traces import load_records
 from llawco.sections import PLANNERS, VARIANTS, AblateConfig
 
@@ -55,6 +55,11 @@ def ablate_config(cfg: dict) -> dict:
     if any(VARIANTS[v][1].get("laws_mode", "induced") != "induced" or VARIANTS[v][1].get("inference_laws")
            for v in spec["variants"]) and not cfg.get("manual_laws"):
         raise ValueError("the manual-law variants need manual_laws: a law file written by hand")
+    for v in spec["variants"]:
+        for key, change in VARIANTS[v][1].items():
+            if isinstance(change, dict) and not cfg.get(key):
+                raise ValueError(f"ablate.variants: {v} changes the {key} section, and this config has none "
+                                 f"(give a {key} section, or leave {v} out)")
     spec["output"] = spec["output"] or os.path.join(cfg["run_dir"], "ablations")
     return spec
 
@@ -85,7 +90,9 @@ def variant_configs(cfg: dict) -> dict[str, tuple[str, dict]]:
 
     def derive(name: str, changes: dict) -> dict:
         v = copy.deepcopy(base)
-        v.update(copy.deepcopy(changes))
+        for key, change in copy.deepcopy(changes).items():  # a section's keys change within the section
+            both = isinstance(change, dict) and isinstance(v.get(key), dict)
+            v[key] = {**v[key], **change} if both else change
         v["run_dir"] = os.path.join(spec["output"], name)
         return v
 
@@ -378,8 +385,12 @@ def config_hash(cfg: dict) -> str:
 
     here = os.getcwd() + os.sep
     if isinstance(cfg.get("backbone"), dict):
-        cfg = {**cfg, "backbone": {k: v for k, v in cfg["backbone"].items()
-                                   if not (k in ADDED_AT_DEFAULT and v == ADDED_AT_DEFAULT[k])}}
+        bb = {k: v for k, v in cfg["backbone"].items() if not (k in ADDED_AT_DEFAULT and v == ADDED_AT_DEFAULT[k])}
+        if isinstance(bb.get("sft"), dict):
+            bb["sft"] = without_added_defaults(bb["sft"])
+        cfg = {**cfg, "backbone": bb}
+    if isinstance(cfg.get("sft"), dict):
+        cfg = {**cfg, "sft": without_added_defaults(cfg["sft"])}
 
     def rel(v):
         if isinstance(v, str) and v.startswith(here):

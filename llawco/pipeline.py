@@ -23,7 +23,8 @@ from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
 from llawco.laws import load_laws, save_laws
 from llawco.sections import PLANNERS, AblateConfig, RunSection
-from llawco.sft import SFTConfig, SFTSettings, learned_settings, load_rows, served_base, train
+from llawco.sft import (SFTConfig, SFTSettings, learned_settings, load_rows, served_base, train,
+                        without_added_defaults)
 
 class AnalystConfig(pydantic.BaseModel):
     """Who writes reasons, laws, verdicts and thoughts: `rules`, or `llm` with a `backend`; the analyst's
@@ -148,6 +149,16 @@ def backbone_model(cfg: dict) -> str | None:
     return os.path.join(paths(cfg)["backbone"], "model") if cfg.get("backbone") else None
 
 
+def backbone_settings(bb: dict) -> dict:
+    """The backbone section's settings in the backbone's cache key. Options at their defaults stay out, so
+    that backbones built before the options keep their keys."""
+    defaults = {"room_fact": "left", **backbone.ADDED_AT_DEFAULT}
+    keyed = {k: v for k, v in bb.items() if k not in ("eval", "dir") and not (k in defaults and v == defaults[k])}
+    if isinstance(keyed.get("sft"), dict):
+        keyed["sft"] = without_added_defaults(keyed["sft"])
+    return keyed
+
+
 def played_model_dir(cfg: dict) -> str | None:
     """The folder where the model a variant plays was trained: its SFT folder, else the backbone's (None
     when the population itself plays, or no model is trained here)."""
@@ -239,10 +250,7 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
         bb_traces = bb["traces"] or traces
         if "backbone" in wanted:
             bb_inputs = [bb_traces] + ([cfg["manual_laws"]] if cfg.get("manual_laws") else [])  # the law pool
-            # Options at their defaults stay out of the key, so that backbones built before them keep theirs.
-            defaults = {"room_fact": "left", **backbone.ADDED_AT_DEFAULT}
-            keyed = {k: v for k, v in bb.items() if k not in ("eval", "dir") and not (k in defaults and v == defaults[k])}
-            ran = stages.cached_stage(model, bb_inputs, keyed,
+            ran = stages.cached_stage(model, bb_inputs, backbone_settings(bb),
                                       lambda: backbone.build(bb, bb_traces, p["backbone"], cfg.get("prompt_dir"),
                                                                      cfg.get("manual_laws")))
             report["backbone"] = "ran" if ran else "skipped"

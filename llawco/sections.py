@@ -28,6 +28,8 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "plus_manual_laws": ("+ Manual Laws", {"laws_mode": "induced+manual"}),
     "no_filter": ("w/o Filter", {"filter": False}),
     "no_thought": ("Law filter w/o thought", {"thought": False}),
+    # Full's data and prompts, its thoughts shown in training but not learned: what writing them costs.
+    "no_thought_loss": ("Full, thought out of the loss", {"sft": {"thought_loss": False}}),
     "manual_laws_inf": ("Manual Laws Inf.", {"inference_laws": "manual"}),
     "mixed_laws": ("Mixed Laws", {"law_source": "mixed"}),
 }

@@ -25,6 +25,7 @@ from typing import Literal
 
 import pydantic
 
+from agents.planners import action_line_start
 from jaxworld.config import Section
 from jaxworld.files import write_text_atomic
 from llawco.stages import stage_key
@@ -45,11 +46,19 @@ PRESETS: dict[str, dict] = {
 }
 # Settings that change how a run is watched or saved, not what it learns (left out of cache keys).
 NOT_LEARNED = ("report_to", "logging_steps", "save_steps", "save_total_limit", "resume")
+# Settings added after committed results, with their defaults: at the default they stay out of cache keys
+# and config hashes, so that what was trained before them keeps its key.
+ADDED_AT_DEFAULT = {"thought_loss": True}
+
+
+def without_added_defaults(settings: dict) -> dict:
+    """The settings less those of `ADDED_AT_DEFAULT` that are at their defaults."""
+    return {k: v for k, v in settings.items() if not (k in ADDED_AT_DEFAULT and v == ADDED_AT_DEFAULT[k])}
 
 
 def learned_settings(settings: dict) -> dict:
     """The settings that change what is learned (logging and checkpointing do not: the same adapter)."""
-    return {k: v for k, v in settings.items() if k not in NOT_LEARNED}
+    return {k: v for k, v in without_added_defaults(settings).items() if k not in NOT_LEARNED}
 
 
 class SFTSettings(Section):
@@ -80,6 +89,10 @@ class SFTSettings(Section):
     # > 0: also learn the prompt text, with this weight on its mean token loss next to the answer's. A model
     # trained from scratch learns to read its observations much sooner this way (behaviour cloning).
     prompt_loss_weight: float = pydantic.Field(0.0, ge=0.0)
+    # False: an answer's thought (`Thought: ...`, all before the line break ahead of its `Action:` line) is
+    # out of the answer's loss (with prompt_loss_weight it weighs as prompt text): the model is taught to end
+    # the thought it is shown and act after it, not to write it. Answers without an Action line are learned whole.
+    thought_loss: bool = True
     device: Literal["auto", "cpu", "cuda"] = "auto"  # auto: CUDA when torch sees a GPU
     precision: Literal["auto", "fp32", "bf16", "fp16"] = "auto"  # auto: bf16 on a GPU that has it, else fp32
     save_steps: int = pydantic.Field(0, ge=0)  # a checkpoint every N optimizer steps (0: none)
@@ -104,9 +117,10 @@ class SFTConfig(SFTSettings):
     output: str
 
 
-def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
+def tokenize_example(tokenizer, messages: list[dict], max_length: int, thought_loss: bool = True) -> dict:
     """input_ids and labels with everything but the assistant's answer (and its end token) masked, cut to
-    their last `max_length` tokens; `length`, the row's length before the cut."""
+    their last `max_length` tokens; `length`, the row's length before the cut. `thought_loss=False` masks
+    the answer's thought too (the tokens wholly before the line break ahead of its `Action:` line)."""
     enc = tokenizer.apply_chat_template(messages, tokenize=True, return_dict=True,
                                         return_assistant_tokens_mask=True)
     ids = list(enc["input_ids"])
@@ -118,8 +132,37 @@ def tokenize_example(tokenizer, messages: list[dict], max_length: int) -> dict:
         mask = [0] * len(prefix) + [1] * (len(ids) - len(prefix))
     if not any(mask):
         raise ValueError("the loss mask is empty: the chat template marks no assistant tokens")
+    if not thought_loss:
+        mask = _without_thought(tokenizer, ids, mask, messages[-1]["content"])
     labels = [t if m else IGNORE for t, m in zip(ids, mask)]
     return {"input_ids": ids[-max_length:], "labels": labels[-max_length:], "length": len(ids)}
+
+
+def _without_thought(tokenizer, ids: list[int], mask: list[int], answer: str) -> list[int]:
+    """`mask` with the answer's thought tokens cleared: the longest run of answer tokens whose text lies
+    wholly within the text before the answer's Action line, less its trailing blanks (the line break that
+    ends the thought stays in the loss, as does a token across the boundary)."""
+    start = action_line_start(answer)
+    cut = len(answer[:start].rstrip()) if start else 0
+    if not cut:
+        return mask
+    where = [i for i, m in enumerate(mask) if m]
+    tokens = [ids[i] for i in where]
+
+    def text(n: int) -> str:
+        return tokenizer.decode(tokens[:n], skip_special_tokens=False, clean_up_tokenization_spaces=False)
+
+    if not text(len(tokens)).startswith(answer[:cut]):
+        raise ValueError("sft.thought_loss: false, but the chat template's answer tokens do not read as the "
+                         "answer's text, so its thought cannot be told apart (use thought_loss: true)")
+    lo, hi = 0, len(tokens)  # the largest n whose text ends at or before the Action line
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        lo, hi = (mid, hi) if len(text(mid)) <= cut else (lo, mid - 1)
+    out = list(mask)
+    for i in where[:lo]:
+        out[i] = 0
+    return out
 
 
 def cut_rows(lengths: list[int], max_length: int) -> dict:
@@ -256,7 +299,7 @@ def train(cfg: SFTConfig) -> str:
         model = get_peft_model(model, LoraConfig(
             r=cfg.rank, lora_alpha=cfg.alpha, lora_dropout=cfg.dropout, target_modules=list(cfg.target_modules),
             modules_to_save=list(cfg.modules_to_save) or None, task_type="CAUSAL_LM"))
-    data = [tokenize_example(tokenizer, r["messages"], cfg.max_length) for r in load_rows(cfg.data)]
+    data = [tokenize_example(tokenizer, r["messages"], cfg.max_length, cfg.thought_loss) for r in load_rows(cfg.data)]
     cut = cut_rows([row.pop("length") for row in data], cfg.max_length)
     if cut["cut"]:
         print(f"sft: {cut['cut']} of {cut['rows']} rows are longer than max_length {cfg.max_length} tokens "

@@ -8,6 +8,8 @@ import warnings
 import pytest
 import torch
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from agents.llm.scripted import ScriptedBackend
 from llawco import stages
@@ -145,6 +147,42 @@ def test_loss_mask_covers_the_answer_and_its_end_token(tiny_model):
     assert trained[-1] == end
     prompt_len = len(tok.apply_chat_template(msgs[:-1], add_generation_prompt=True, tokenize=True, return_dict=True)["input_ids"])
     assert all(l == IGNORE for l in ex["labels"][:prompt_len])
+
+
+@given(thought=st.text(alphabet="abc |:.\n", min_size=1, max_size=40), action=st.sampled_from(["B", "go to the bed"]))
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_a_thought_out_of_the_loss_leaves_its_line_break_and_the_action_in_it(tiny_model, thought, action):
+    from transformers import AutoTokenizer
+
+    from llawco.sft import IGNORE, tokenize_example
+
+    tok = AutoTokenizer.from_pretrained(tiny_model)
+    answer = f"Thought: {thought}\nAction: {action}"
+    msgs = [{"role": "system", "content": "S"}, {"role": "user", "content": "obs"},
+            {"role": "assistant", "content": answer}]
+    whole, acting = tokenize_example(tok, msgs, 512), tokenize_example(tok, msgs, 512, thought_loss=False)
+    assert acting["input_ids"] == whole["input_ids"]
+    learned = [i for i, l in enumerate(whole["labels"]) if l != IGNORE]
+    kept = [i for i, l in enumerate(acting["labels"]) if l != IGNORE]
+    assert kept == learned[len(learned) - len(kept):]  # the thought's tokens leave from the answer's start
+    text = tok.decode([whole["input_ids"][i] for i in kept])
+    assert text.endswith(f"Action: {action}<|im_end|>")
+    thought_text = tok.decode([whole["input_ids"][i] for i in learned[:len(learned) - len(kept)]])
+    assert answer.startswith(thought_text) and len(thought_text) <= len(answer[:answer.rindex("Action:")].rstrip())
+    if not thought.strip(" \n"):
+        return
+    assert "\nAction:" in text  # the line break that ends the thought is learned
+    assert thought_text.startswith("Thought:")
+
+
+def test_an_answer_without_an_action_line_is_learned_whole_without_the_thought_loss(tiny_model):
+    from transformers import AutoTokenizer
+
+    from llawco.sft import tokenize_example
+
+    tok = AutoTokenizer.from_pretrained(tiny_model)
+    msgs = [{"role": "user", "content": "obs"}, {"role": "assistant", "content": "go to the bed"}]
+    assert tokenize_example(tok, msgs, 512, thought_loss=False) == tokenize_example(tok, msgs, 512)
 
 
 def test_sft_adapter_save_reload_and_merge_give_the_same_logits(tmp_path, tiny_model):
@@ -401,6 +439,47 @@ def test_ablation_config_errors(tmp_path):
         validate_pipeline_config({**base, "backbone": {"model": {"hiden": 4}}})
     with pytest.raises(ValueError, match="give 'traces'"):
         validate_pipeline_config({"run_dir": str(tmp_path)})
+    with pytest.raises(ValueError, match="ablate.variants: no_thought_loss changes the sft section, and this config "
+                                         "has none"):
+        ablate_config(validate_pipeline_config({**base, "ablate": {"variants": ["no_thought_loss"]}}))
+
+
+def test_the_thought_out_of_the_loss_variant_is_full_with_one_sft_key_changed(tmp_path):
+    """A variant that changes a section's key keeps the section's other keys, and trains its own adapter."""
+    from llawco.ablate import variant_configs
+    from llawco.pipeline import _sft_settings, validate_pipeline_config
+
+    cfg = validate_pipeline_config({"run_dir": str(tmp_path), "eval": {"config": "x.yaml"}, "traces": str(tmp_path),
+                                    "sft": {"lora": False, "max_steps": 240, "learning_rate": 1e-4},
+                                    "ablate": {"variants": ["full", "no_thought_loss"]}})
+    rows = variant_configs(cfg)
+    full, variant = rows["full"][1], rows["no_thought_loss"][1]
+    assert rows["no_thought_loss"][0] == "Full, thought out of the loss"
+    assert variant["sft"] == {**full["sft"], "thought_loss": False}
+    assert {k: v for k, v in variant.items() if k not in ("sft", "run_dir")} == \
+        {k: v for k, v in full.items() if k not in ("sft", "run_dir")}
+    assert _sft_settings(variant) == {**_sft_settings(full), "thought_loss": False}  # its own adapter's key
+
+
+def test_options_added_at_their_defaults_keep_the_committed_studys_hashes_and_keys(tmp_path):
+    """The config hash written beside the committed study still names the config that made it, and an SFT
+    option at its default stays out of the adapter's and the backbone's keys."""
+    from llawco import pipeline
+    from llawco.ablate import config_hash
+
+    for config, made in (("configs/llawco/cpu_study.yaml", "docs/cpu_study/ablations.json"),
+                         ("configs/llawco/cpu_study_quick.yaml", "docs/cpu_study/quick/ablations.json")):
+        with open(made) as f:
+            assert config_hash(pipeline.load_pipeline_config(config)) == json.load(f)["config_hash"]
+    cfg = pipeline.load_pipeline_config("configs/llawco/cpu_study.yaml", [f"run_dir={tmp_path}"])
+    assert cfg["sft"]["thought_loss"] is True and cfg["backbone"]["sft"]["thought_loss"] is True
+    assert "thought_loss" not in pipeline._sft_settings(cfg)
+    assert "thought_loss" not in pipeline.backbone_settings(cfg["backbone"])["sft"]
+    off = pipeline.load_pipeline_config("configs/llawco/cpu_study.yaml",
+                                        [f"run_dir={tmp_path}", "sft.thought_loss=false", "backbone.sft.thought_loss=false"])
+    assert pipeline._sft_settings(off)["thought_loss"] is False
+    assert pipeline.backbone_settings(off["backbone"])["sft"]["thought_loss"] is False
+    assert config_hash(off) != config_hash(cfg)
 
 
 def test_imitation_rows_answer_with_an_option_of_their_menu(traces):

@@ -168,3 +168,41 @@ def test_rows_longer_than_max_length_are_counted_beside_the_model(tmp_path, tiny
     # What is cut is the prompt's start: the answer is kept whole.
     full, cut = (tokenize_example(tok, long_row["messages"], n) for n in (10**6, 48))
     assert cut["input_ids"] == full["input_ids"][-48:] and cut["labels"] == full["labels"][-48:]
+
+
+def test_a_thought_out_of_the_loss_is_not_learned_and_the_action_is(tmp_path, tiny_model):
+    """Trained on the same rows, the model with `thought_loss: false` learns the action after the thought,
+    and the thought itself hardly at all."""
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    from llawco.sft import IGNORE, tokenize_example
+
+    row = {"messages": [{"role": "user", "content": "go"},
+                        {"role": "assistant", "content": "Thought: Carry Full Loads | both hands full\nAction: B"}]}
+    path = tmp_path / "sft.jsonl"
+    path.write_text("\n".join(json.dumps(row) for _ in range(32)) + "\n")
+    tok = AutoTokenizer.from_pretrained(tiny_model)
+    ex = tokenize_example(tok, row["messages"], 512)
+    acting = tokenize_example(tok, row["messages"], 512, thought_loss=False)
+    ids = torch.tensor([ex["input_ids"]])
+    answer = [i for i, l in enumerate(ex["labels"]) if l != IGNORE]
+    action = [i for i, l in enumerate(acting["labels"]) if l != IGNORE]
+    thought = [i for i in answer if i not in action]
+    assert thought and action
+
+    def losses(model_dir):
+        with torch.no_grad():
+            logp = AutoModelForCausalLM.from_pretrained(model_dir)(ids).logits[0].log_softmax(-1)
+        nll = [-logp[i - 1, ids[0, i]].item() for i in range(1, ids.shape[1])]
+        return (sum(nll[i - 1] for i in thought) / len(thought), sum(nll[i - 1] for i in action) / len(action))
+
+    trained = {}
+    for flag in (True, False):
+        out = train(SFTConfig(model=tiny_model, data=str(path), output=str(tmp_path / str(flag)), lora=False,
+                              max_steps=16, batch_size=4, learning_rate=1e-2, thought_loss=flag))
+        trained[flag] = losses(out)
+    before = losses(tiny_model)
+    # (mean token loss of the thought, of the action): before about (6.9, 6.9); after (2.0, 2.1) with the
+    # whole answer learned, (6.0, 1.1) with the thought out of the loss.
+    assert trained[True][0] < 0.5 * trained[False][0] and trained[False][0] > 0.75 * before[0]
+    assert trained[False][1] < 0.4 * before[1] and trained[True][1] < 0.4 * before[1]  # the action is learned
