@@ -22,6 +22,11 @@
 # The twenty-first session's, with the same options: backbone.model.layers=8 backbone.seed=1 (the second
 # draw), and backbone.sft.max_length=1024 sft.max_length=1024 (whole law prompts in training, seed 0):
 # docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_{8layers_seed1,maxlen1024}_*.
+# The twenty-second session's, with the same options on both draws (AVX-512 CPU):
+# "ablate.variants=[base,full,no_thought,no_thought_loss]" (the thought out of the SFT loss), and Full alone
+# in its own run_dir (the same sft_cache) with
+# "eval.overrides=[split=train,start=100000,episodes=96,batch_size=96,explore_status=true,agents.0.options.thought_decoding=observed]":
+# docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_{thought_loss,observed}_avx512_*.
 name: cpu_study_small_trips_explore_status_tune
 run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
 collect:
