@@ -38,6 +38,7 @@ from agents.results import describe_machine, git_revision, machine, package_vers
 from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws
 from llawco.sft import ROWS_FILE, without_added_defaults
+from llawco.stages import without_defaults
 from llawco.traces import load_records
 from llawco.sections import PLANNERS, VARIANTS, AblateConfig
 
@@ -385,7 +386,7 @@ def config_hash(cfg: dict) -> str:
 
     here = os.getcwd() + os.sep
     if isinstance(cfg.get("backbone"), dict):
-        bb = {k: v for k, v in cfg["backbone"].items() if not (k in ADDED_AT_DEFAULT and v == ADDED_AT_DEFAULT[k])}
+        bb = without_defaults(cfg["backbone"], ADDED_AT_DEFAULT)
         if isinstance(bb.get("sft"), dict):
             bb["sft"] = without_added_defaults(bb["sft"])
         cfg = {**cfg, "backbone": bb}

@@ -152,8 +152,8 @@ def backbone_model(cfg: dict) -> str | None:
 def backbone_settings(bb: dict) -> dict:
     """The backbone section's settings in the backbone's cache key. Options at their defaults stay out, so
     that backbones built before the options keep their keys."""
-    defaults = {"room_fact": "left", **backbone.ADDED_AT_DEFAULT}
-    keyed = {k: v for k, v in bb.items() if k not in ("eval", "dir") and not (k in defaults and v == defaults[k])}
+    keyed = stages.without_defaults({k: v for k, v in bb.items() if k not in ("eval", "dir")},
+                                    {"room_fact": "left", **backbone.ADDED_AT_DEFAULT})
     if isinstance(keyed.get("sft"), dict):
         keyed["sft"] = without_added_defaults(keyed["sft"])
     return keyed

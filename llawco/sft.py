@@ -28,7 +28,7 @@ import pydantic
 from agents.planners import action_line_start
 from jaxworld.config import Section
 from jaxworld.files import write_text_atomic
-from llawco.stages import stage_key
+from llawco.stages import stage_key, without_defaults
 
 IGNORE = -100
 ROWS_FILE = "training_rows.json"  # beside the trained model: how many rows max_length cut
@@ -53,7 +53,7 @@ ADDED_AT_DEFAULT = {"thought_loss": True}
 
 def without_added_defaults(settings: dict) -> dict:
     """The settings less those of `ADDED_AT_DEFAULT` that are at their defaults."""
-    return {k: v for k, v in settings.items() if not (k in ADDED_AT_DEFAULT and v == ADDED_AT_DEFAULT[k])}
+    return without_defaults(settings, ADDED_AT_DEFAULT)
 
 
 def learned_settings(settings: dict) -> dict:

@@ -41,6 +41,12 @@ def _file_hash(path: str) -> str:
     return h.hexdigest()
 
 
+def without_defaults(settings: dict, defaults: dict) -> dict:
+    """`settings` less the keys of `defaults` that hold their default: options added after a result, left
+    at their defaults, stay out of its cache keys and config hashes."""
+    return {k: v for k, v in settings.items() if not (k in defaults and v == defaults[k])}
+
+
 def stage_key(inputs: list[str], settings: dict) -> str:
     """Hash of a stage's input files and settings."""
     return hashlib.sha256(json.dumps({"inputs": [_file_hash(p) for p in inputs], "settings": settings},
