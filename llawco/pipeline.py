@@ -171,9 +171,7 @@ def played_model_dir(cfg: dict) -> str | None:
 
 def _sft_settings(cfg: dict) -> dict:
     settings = {**learned_settings(cfg["sft"]), "backbone": paths(cfg)["backbone"] if cfg["backbone"] else None}
-    if not settings.get("replay"):
-        settings.pop("replay", None)  # adapters trained before the option keep their keys
-    return settings
+    return stages.without_defaults(settings, {"replay": 0})  # adapters trained before the option keep their keys
 
 
 def _sft_inputs(cfg: dict) -> list[str]:

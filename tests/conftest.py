@@ -72,6 +72,14 @@ def tiny_model(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def tiny_tokenizer(tiny_model):
+    """The tiny model's tokenizer, loaded once (tests that only tokenize share it)."""
+    from transformers import AutoTokenizer
+
+    return AutoTokenizer.from_pretrained(tiny_model)
+
+
+@pytest.fixture(scope="session")
 def explore_status_traces(tmp_path_factory):
     """Two heuristic episodes traced with the explore option's status in every menu: the run's config (the
     traces are in its `output`)."""

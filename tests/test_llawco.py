@@ -8,7 +8,7 @@ import warnings
 import pytest
 import torch
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.llm.scripted import ScriptedBackend
@@ -150,13 +150,11 @@ def test_loss_mask_covers_the_answer_and_its_end_token(tiny_model):
 
 
 @given(thought=st.text(alphabet="abc |:.\n", min_size=1, max_size=40), action=st.sampled_from(["B", "go to the bed"]))
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-def test_a_thought_out_of_the_loss_leaves_its_line_break_and_the_action_in_it(tiny_model, thought, action):
-    from transformers import AutoTokenizer
-
+@settings(max_examples=40, deadline=None)
+def test_a_thought_out_of_the_loss_leaves_its_line_break_and_the_action_in_it(tiny_tokenizer, thought, action):
     from llawco.sft import IGNORE, tokenize_example
 
-    tok = AutoTokenizer.from_pretrained(tiny_model)
+    tok = tiny_tokenizer
     answer = f"Thought: {thought}\nAction: {action}"
     msgs = [{"role": "system", "content": "S"}, {"role": "user", "content": "obs"},
             {"role": "assistant", "content": answer}]
@@ -175,12 +173,10 @@ def test_a_thought_out_of_the_loss_leaves_its_line_break_and_the_action_in_it(ti
     assert thought_text.startswith("Thought:")
 
 
-def test_an_answer_without_an_action_line_is_learned_whole_without_the_thought_loss(tiny_model):
-    from transformers import AutoTokenizer
-
+def test_an_answer_without_an_action_line_is_learned_whole_without_the_thought_loss(tiny_tokenizer):
     from llawco.sft import tokenize_example
 
-    tok = AutoTokenizer.from_pretrained(tiny_model)
+    tok = tiny_tokenizer
     msgs = [{"role": "user", "content": "obs"}, {"role": "assistant", "content": "go to the bed"}]
     assert tokenize_example(tok, msgs, 512, thought_loss=False) == tokenize_example(tok, msgs, 512)
 

@@ -170,10 +170,10 @@ def test_rows_longer_than_max_length_are_counted_beside_the_model(tmp_path, tiny
     assert cut["input_ids"] == full["input_ids"][-48:] and cut["labels"] == full["labels"][-48:]
 
 
-def test_a_thought_out_of_the_loss_is_not_learned_and_the_action_is(tmp_path, tiny_model):
+def test_a_thought_out_of_the_loss_is_not_learned_and_the_action_is(tmp_path, tiny_model, tiny_tokenizer):
     """Trained on the same rows, the model with `thought_loss: false` learns the action after the thought,
     and the thought itself hardly at all."""
-    from transformers import AutoModelForCausalLM, AutoTokenizer
+    from transformers import AutoModelForCausalLM
 
     from llawco.sft import IGNORE, tokenize_example
 
@@ -181,7 +181,7 @@ def test_a_thought_out_of_the_loss_is_not_learned_and_the_action_is(tmp_path, ti
                         {"role": "assistant", "content": "Thought: Carry Full Loads | both hands full\nAction: B"}]}
     path = tmp_path / "sft.jsonl"
     path.write_text("\n".join(json.dumps(row) for _ in range(32)) + "\n")
-    tok = AutoTokenizer.from_pretrained(tiny_model)
+    tok = tiny_tokenizer
     ex = tokenize_example(tok, row["messages"], 512)
     acting = tokenize_example(tok, row["messages"], 512, thought_loss=False)
     ids = torch.tensor([ex["input_ids"]])
