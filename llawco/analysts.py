@@ -89,6 +89,23 @@ RULE_LAWS = {
     "chatter": ("Talk When Necessary", "Send a message only when it changes your partner's plan."),
 }
 PATTERNS = tuple(RULE_LAWS)
+# Laws whose right action turns on a state, written as one law per state (the rules analyst's and the
+# backbone's `state_laws: true`): the name a model writes is then the choice. A 4-layer model acts on the
+# law's name, not on the fact beside it (docs/cpu_study/README.md, twenty-second session). Per pattern:
+# (name, description, the states it holds in, the one skill it calls for), the law the pattern breaks
+# first. A state law bears only on its own skill, so that its name is always followed by that action: a
+# step that breaks it (a re-explore, a small trip) cites another law of the set, or none.
+STATE_LAWS = {
+    "re_explore": (("Leave Explored Rooms", "Do not explore a room you have fully seen; go to another room.",
+                    ("all",), "go_to"),
+                   ("Explore Unfinished Rooms", "Explore the room you are in until you have seen all of it.",
+                    ("part", "none"), "explore")),
+    "small_trips": (("Fill Your Hands First", "Carrying fewer than two targets with a hand free, fetch another "
+                     "before the bed, unless time is short.", ("free",), "grasp_target"),
+                    ("Deliver Full Loads", "With two targets or no hand free, take the load to the bed.", ("full",),
+                     "transport")),
+}
+_STATE_LAW = {name.lower(): (p, states, skill) for p, laws in STATE_LAWS.items() for name, _, states, skill in laws}
 # Which laws bear on a skill, in order: a step cites the first whose law is in the set, else the law
 # that bears on every action (only choose what can start now), else none.
 _ANY_ACTION = ("invalid",)
@@ -226,6 +243,9 @@ class RulesAnalyst:
     `here` (whether the room the agent is in is fully seen, the `here:` line's word; the exploring laws then
     also bear on leaving a fully seen room, so their thought no longer announces an explore: the fact
     decides it), or `status` (the same, in the explore option's words: `fully explored`; see state_fact).
+    `state_laws`: a pattern whose right action turns on a state leads to one law per state (STATE_LAWS:
+    Leave Explored Rooms and Explore Unfinished Rooms; Fill Your Hands First and Deliver Full Loads), so
+    that the law a thought names is the choice of action.
     """
 
     agents: tuple[int, ...] | None = None
@@ -234,8 +254,11 @@ class RulesAnalyst:
     thoughts: str = "short"
     room_fact: str = "left"
     full_load: int = 4
+    state_laws: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.state_laws, bool):
+            raise ValueError(f"analyst option state_laws must be true or false, got {self.state_laws!r}")
         check_thought_rule(self.room_fact, self.thoughts, "analyst")
         _check_full_load(self.full_load, "analyst option full_load")
         if self.rank not in RANKS:
@@ -311,11 +334,22 @@ class RulesAnalyst:
         else:
             key = lambda p: (-len(by_pattern[p]), PATTERNS.index(p))  # noqa: E731
         ranked = sorted(by_pattern, key=key)[:k]
-        return [Law(*RULE_LAWS[p], tuple(by_pattern[p]), evidence(p)) for p in ranked]
+        return [Law(name, description, tuple(by_pattern[p]), evidence(p))
+                for p in ranked for name, description in self._laws_of(p)]
+
+    def _laws_of(self, pattern: str) -> list[tuple[str, str]]:
+        """(name, description) of the law(s) a pattern leads to: one per state under `state_laws` (they
+        count as one of the K laws: K counts failure causes)."""
+        return laws_of(pattern, self.state_laws)
 
     def broken(self, rec: EpisodeRecord, laws: list[Law]) -> dict[str, int]:
         """{law name: count} of the laws whose pattern counts in this episode (above its median)."""
-        codes = {pattern_of(l): l.name for l in laws}
+        codes = {}
+        for l in laws:
+            p = pattern_of(l)
+            # Of a pattern's state laws, the one the pattern breaks (a re-explore breaks Leave Explored Rooms).
+            if not (p in codes and _breaks_first(codes[p])):
+                codes[p] = l.name
         return {codes[p]: n for p, n in self._salient(rec) if p in codes}
 
     def aligned(self, rec: EpisodeRecord, laws: list[Law]) -> tuple[bool, str]:
@@ -329,7 +363,8 @@ class RulesAnalyst:
 
     def law_for(self, action: str, observation: str, laws: list[Law]) -> Law | None:
         """The law of the set that bears on the action taken in this observation, under `room_fact`."""
-        return relevant_law(action, laws, observation if self.room_fact in _ROOM_WORDS else None)
+        return relevant_law(action, laws, observation if self.room_fact in _ROOM_WORDS else None,
+                            state_observation=observation)
 
     def reflect(self, history: str, observation: str, action: str, laws: list[Law], attempt: int = 0,
                 thought: str = "") -> str:
@@ -373,7 +408,10 @@ def write_thought(law: str, fact: str, thoughts: str = "short") -> str:
 
 def pattern_of(law: Law) -> str | None:
     """The pattern a law is about: the rules' own law of that name, else the rules law whose description
-    shares the most words with it (at least three), else None (a law the rules cannot check)."""
+    shares the most words with it (at least three), else None (a law the rules cannot check). A state law
+    (STATE_LAWS) is about its pattern."""
+    if law.name.lower() in _STATE_LAW:
+        return _STATE_LAW[law.name.lower()][0]
     for p, (name, _) in RULE_LAWS.items():
         if name.lower() == law.name.lower():
             return p
@@ -392,19 +430,77 @@ _SKILL_PREFIXES = (("grasp_container", "go grasp container"), ("grasp_target", "
                    ("send_message", "send a message"), ("wait", "wait"))
 
 
-def relevant_law(action: str, laws: list[Law], observation: str | None = None) -> Law | None:
+def relevant_law(action: str, laws: list[Law], observation: str | None = None,
+                 state_observation: str | None = None) -> Law | None:
     """The law of the set that bears on an action (by the action's skill, see _SKILL_PATTERNS), or None.
     Given the `observation`, leaving a fully seen room is what the exploring laws bear on first (the
-    choice not to explore it again)."""
+    choice not to explore it again). A state law (STATE_LAWS) bears only on its own skill in the state it
+    names, read from `state_observation` (default `observation`); with state laws in the set, leaving a
+    fully seen room is what Leave Explored Rooms bears on first, and fetching a target with a hand free is
+    what Fill Your Hands First bears on after Split the Targets."""
     skill = next((s for s, prefix in _SKILL_PREFIXES if action.startswith(prefix)), None)
-    by_pattern = {pattern_of(l): l for l in laws}
+    state_observation = observation if state_observation is None else state_observation
+    stated = any(law.name.lower() in _STATE_LAW for law in laws)
+    by_pattern: dict[str | None, Law] = {}
+    for law in laws:
+        if law_holds(law, state_observation) and _STATE_LAW.get(law.name.lower(), (None, None, skill))[2] == skill:
+            by_pattern[pattern_of(law)] = law
     first = ()
-    if skill == "go_to" and observation is not None and _here_status(observation) == "all":
+    seen_from = observation if observation is not None else (state_observation if stated else None)
+    if skill == "go_to" and seen_from is not None and _here_status(seen_from) == "all":
         first = _EXPLORING
-    for p in first + _SKILL_PATTERNS.get(skill, ()) + _ANY_ACTION:
+    patterns = _SKILL_PATTERNS.get(skill, ())
+    if stated and skill == "grasp_target":
+        patterns = patterns[:1] + ("small_trips",) + patterns[1:]
+    for p in first + patterns + _ANY_ACTION:
         if p in by_pattern:
             return by_pattern[p]
     return None
+
+
+def laws_of(pattern: str, state_laws: bool = False) -> list[tuple[str, str]]:
+    """(name, description) of the rules' law(s) for a pattern: its RULE_LAWS entry, or with `state_laws`
+    one law per state where the pattern has them (STATE_LAWS)."""
+    if state_laws and pattern in STATE_LAWS:
+        return [(name, description) for name, description, _, _ in STATE_LAWS[pattern]]
+    return [RULE_LAWS[pattern]]
+
+
+def law_holds(law: Law, observation: str | None) -> bool:
+    """Whether a law bears in the state an observation shows: a state law (STATE_LAWS) in its own state
+    only (never without an observation), every other law always."""
+    stated = _STATE_LAW.get(law.name.lower())
+    if stated is None:
+        return True
+    pattern, states, _ = stated
+    return observation is not None and _law_state(pattern, observation) in states
+
+
+def law_allows(law: Law, action: str) -> bool:
+    """Whether a thought citing `law` may precede `action` (an option's text): a state law (STATE_LAWS)
+    only its own skill's actions, every other law any action."""
+    stated = _STATE_LAW.get(law.name.lower())
+    return stated is None or next((s for s, prefix in _SKILL_PREFIXES if action.startswith(prefix)), None) == stated[2]
+
+
+def _breaks_first(name: str) -> bool:
+    """Whether a law's name is the state law its pattern breaks (the first of its pattern's STATE_LAWS)."""
+    stated = _STATE_LAW.get(name.lower())
+    return stated is not None and STATE_LAWS[stated[0]][0][0].lower() == name.lower()
+
+
+def _law_state(pattern: str, observation: str) -> str | None:
+    """The state a pattern's state laws turn on: the room the agent is in (`all`, `part`, `none`), or the
+    load (`full`: two targets carried, a full load as `full_load: 2` counts it, or no hand free; else
+    `free`)."""
+    if pattern == "re_explore":
+        return _here_status(observation)
+    hold = _HOLD.search(observation)
+    if hold is None:
+        return None
+    hands = hold.group(1).split("|")
+    carried = sum(_held(h)[0] for h in hands)
+    return "free" if carried < 2 and any(h.strip() in ("", "-") for h in hands) else "full"
 
 
 _FRAME = re.compile(r"frame (\d+)/(\d+)")
@@ -502,5 +598,5 @@ def make_analyst(kind: str, backend=None, prompt_dir: str | None = None, samplin
     raise ValueError(f"unknown analyst {kind!r}; allowed: rules, llm")
 
 
-__all__ = ["LLMAnalyst", "PatternStats", "RulesAnalyst", "RULE_LAWS", "STATE_FACTS", "detect_patterns", "make_analyst",
-           "relevant_law", "state_fact"]
+__all__ = ["LLMAnalyst", "PatternStats", "RulesAnalyst", "RULE_LAWS", "STATE_FACTS", "STATE_LAWS", "detect_patterns",
+           "law_allows", "law_holds", "laws_of", "make_analyst", "relevant_law", "state_fact"]

@@ -25,7 +25,8 @@ from jaxworld.config import Section
 from jaxworld.text.menu import letters
 from llawco import stages
 from llawco.sections import RunSection
-from llawco.analysts import ROOM_FACTS, RULE_LAWS, STATE_FACTS, THOUGHT_FORMS, RulesAnalyst, write_thought
+from llawco.analysts import (ROOM_FACTS, RULE_LAWS, STATE_FACTS, THOUGHT_FORMS, RulesAnalyst, laws_of,
+                             write_thought)
 from llawco.inference import LLawCoPlanner
 from llawco.laws import Law, laws_text, load_laws
 from llawco.sft import SFTConfig, SFTSettings, load_rows, train
@@ -66,6 +67,9 @@ class BackboneConfig(Section):
     # cites Divide the Rooms, so the backbone never sees Remember Explored Rooms before an explore, where
     # SFT on a law set without Divide the Rooms puts it (docs/cpu_study).
     law_choice: Literal["pool", "drawn"] = "pool"
+    # The rules analyst's `state_laws`: the pool holds one law per state where a law's right action turns
+    # on a state (analysts.STATE_LAWS) instead of the one law; give the analyst's option here too.
+    state_laws: bool = False
     # The share of rows whose menu loses a drawn number of the options not chosen (the rest relettered in
     # order), so that how long a menu is no longer tells which kind of answer it gets: a model cloned on the
     # full menus learns that shortcut and explores a fully seen room again and again (docs/cpu_study).
@@ -83,12 +87,13 @@ class BackboneConfig(Section):
 
 # Options added after the committed study: at these defaults they stay out of the backbone's cache key and
 # the pipeline's config hash, so that what the study built and recorded keeps its key and hash.
-ADDED_AT_DEFAULT = {"menu_dropout": 0.0, "thoughts": "short", "law_choice": "pool"}
+ADDED_AT_DEFAULT = {"menu_dropout": 0.0, "thoughts": "short", "law_choice": "pool", "state_laws": False}
 
 
-def law_pool(manual_laws: str | None = None) -> list[Law]:
-    """The laws a backbone learns to read: the rules analyst's laws and the hand-written ones."""
-    pool = [Law(name, description) for name, description in RULE_LAWS.values()]
+def law_pool(manual_laws: str | None = None, state_laws: bool = False) -> list[Law]:
+    """The laws a backbone learns to read: the rules analyst's laws (with `state_laws`, one per state where
+    the right action turns on a state, as the analyst's option writes them) and the hand-written ones."""
+    pool = [Law(name, description) for p in RULE_LAWS for name, description in laws_of(p, state_laws)]
     if manual_laws:
         names = {l.name.lower() for l in pool}
         pool += [l for l in load_laws(manual_laws) if l.name.lower() not in names]
@@ -178,7 +183,7 @@ def build(cfg: dict, traces: str, out: str, prompt_dir: str | None = None, manua
     from agents.tiny_model import make_tiny_model
 
     m = cfg["model"]
-    laws = law_pool(manual_laws)
+    laws = law_pool(manual_laws, cfg.get("state_laws", False))
     thoughts = cfg.get("thoughts", "short")
     law_lines = [laws_text(laws)] + [f"Thought: {write_thought(l.name, fact, thoughts)}" for l in laws for fact in STATE_FACTS]
     base = make_tiny_model(os.path.join(out, "init"), episodes=m["episodes"], rounds=m["rounds"],

@@ -22,7 +22,7 @@ import re
 
 from agents.llm.base import Request, Sampling
 from agents.planners import Decision, LLMPlanner, load_template, register_planner
-from llawco.analysts import check_thought_rule, cite
+from llawco.analysts import check_thought_rule, cite, law_allows, law_holds
 from llawco.laws import Law, laws_text, load_laws
 
 THOUGHT_DECODINGS = ("free", "observed")
@@ -78,10 +78,23 @@ class LLawCoPlanner(LLMPlanner):
         obs, answer = self._index.nearest(observation)
         return self._example.safe_substitute(example_observation=obs, example_answer=answer) + user
 
+    def _observed_laws(self, observation: str) -> list[Law]:
+        return [law for law in self.law_set if law_holds(law, observation)] or self.law_set
+
     def observed_thoughts(self, observation: str) -> tuple[str, ...]:
-        """The thoughts `thought_decoding: observed` chooses among: each law of the prompt cited with the
-        fact this observation shows for it."""
-        return tuple(cite(law, observation, self.room_fact, self.thoughts) for law in self.law_set)
+        """The thoughts `thought_decoding: observed` chooses among: each law of the prompt that bears in this
+        state (a state law only in its own, analysts.law_holds) cited with the fact the observation shows."""
+        return tuple(cite(law, observation, self.room_fact, self.thoughts) for law in self._observed_laws(observation))
+
+    def observed_answers(self, observation: str, menu, allowed: tuple[str, ...]) -> tuple[str, ...]:
+        """`Thought: <law> | <fact>` / `Action: <answer>` for each observed thought and each allowed answer
+        that the law allows (a state law only its own action, analysts.law_allows, so that the thought
+        stays true of the action; every pair when no law allows any)."""
+        text = {(o.letter if self.answers == "letters" else o.text): o.text for o in menu if not o.open_message}
+        pairs = [(cite(law, observation, self.room_fact, self.thoughts), a, law_allows(law, text.get(a, a)))
+                 for law in self._observed_laws(observation) for a in allowed]
+        fitting = [(t, a) for t, a, fits in pairs if fits] or [(t, a) for t, a, _ in pairs]
+        return tuple(f"Thought: {t}\nAction: {a}" for t, a in fitting)
 
     def action_request(self, d: Decision, menu=None) -> Request:
         """Thought and action in one generation; when constrained, the action after `Action:` is decoded
@@ -91,8 +104,7 @@ class LLawCoPlanner(LLMPlanner):
         allowed = self.allowed(menu)
         messages = [{"role": "system", "content": self.system()}, {"role": "user", "content": user}]
         if allowed and self.thought_decoding == "observed":
-            answers = tuple(f"Thought: {t}\nAction: {a}" for t in self.observed_thoughts(d.observation) for a in allowed)
-            return Request.chat(messages, self.sampling, d.seed, answers)
+            return Request.chat(messages, self.sampling, d.seed, self.observed_answers(d.observation, menu, allowed))
         return Request.chat(messages, self.sampling, d.seed, allowed, "Action:" if allowed else None)
 
 

@@ -464,3 +464,87 @@ def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_obs
     study = pipeline.load_pipeline_config(os.path.join(ROOT, "configs", "llawco", "cpu_study.yaml"), ["analyst.room_fact=here", "eval.overrides=[agents.0.options.thought_decoding=observed]"])
     seat = pipeline.eval_config(study, None, None)["agents"][0]
     assert seat["options"]["room_fact"] == "here" and seat["options"]["thoughts"] == "short"
+
+
+def test_state_laws_name_the_action_a_state_calls_for():
+    """`state_laws: true`: a pattern whose right action turns on a state leads to one law per state, so that
+    the law a thought names is the choice. With one Remember Explored Rooms before explores of partly seen
+    rooms and leaving fully seen ones, a 4-layer model wrote the law with the true fact and explored fully
+    seen rooms again (docs/cpu_study/README.md, twenty-second session)."""
+    from llawco.analysts import STATE_LAWS, law_holds, laws_of
+
+    recs = [_record(f"s{i}", 0.9, _alice()) for i in range(4)]
+    recs += [_record(f"f{i}", 0.2, _alice(explores=3)) for i in range(3)]
+    stated = RulesAnalyst(agents=(0,), room_fact="status", state_laws=True)
+    stated.fit(recs, tau=0.8)
+    reasons = [(r.episode_id, stated.failure_reason(r)) for r in recs[4:]]
+    laws = stated.summarize(reasons, k=1)  # one failure cause, its two state laws
+    assert [l.name for l in laws] == ["Leave Explored Rooms", "Explore Unfinished Rooms"]
+    assert laws[0].provenance == laws[1].provenance == ("f0", "f1", "f2") and laws[0].evidence == laws[1].evidence
+    plain = RulesAnalyst(agents=(0,), room_fact="status")
+    plain.fit(recs, tau=0.8)
+    assert [l.name for l in plain.summarize(reasons, k=1)] == ["Remember Explored Rooms"]
+    # A re-explore breaks the law for fully seen rooms; the filter counts the pattern once either way.
+    assert stated.aligned(recs[4], laws) == (False, "Breaks Leave Explored Rooms (2x).")
+    assert stated.broken(recs[4], laws[::-1]) == {"Leave Explored Rooms": 2}
+
+    seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
+    two = OBS.replace("hold: <apple> (944) | -", "hold: <apple> (944) | <apple> (945)")
+    pool = [Law(*nd) for p in STATE_LAWS for nd in laws_of(p, state_laws=True)]
+    check = Law("Check Before Acting", "Only choose actions that can start now.")
+    cases = [(OBS, "explore current room <Bedroom> (4000)", "Explore Unfinished Rooms | partly explored"),
+             (seen, "go to <Office> (5000)", "Leave Explored Rooms | fully explored"),
+             (two, "transport objects I'm holding to the bed", "Deliver Full Loads | holding 2 targets"),
+             # A hand free: fetching another target is what Fill Your Hands First says.
+             (OBS, "go grasp target object <apple> (946)", "Fill Your Hands First | holding 1 target"),
+             # A step that breaks the state's law (a re-explore, a small trip) does not cite it.
+             (seen, "explore current room <Bedroom> (4000)", "Check Before Acting | holding 1 target"),
+             (OBS, "transport objects I'm holding to the bed", "Check Before Acting | holding 1 target"),
+             (two, "go grasp target object <apple> (946)", "Check Before Acting | holding 2 targets")]
+    for obs, action, thought in cases:
+        assert stated.reflect("", obs, action, pool + [check]) == thought, (obs, action)
+    # Each state law is followed by its one action only.
+    assert stated.reflect("", seen, "explore current room <Bedroom> (4000)", pool).startswith("No law bears")
+    # Only the law of the state the observation shows bears; without a state law, the rest as before.
+    assert [law_holds(l, OBS) for l in pool] == [False, True, True, False]
+    assert [law_holds(l, seen) for l in pool] == [True, False, True, False]
+    assert not any(law_holds(l, None) for l in pool) and law_holds(check, None)
+    assert RulesAnalyst(room_fact="status").reflect("", OBS, "go grasp target object <apple> (946)", [check]) == \
+        "Check Before Acting | holding 1 target"
+    with pytest.raises(ValueError, match="analyst option state_laws must be true or false, got 'yes'"):
+        RulesAnalyst(state_laws="yes")
+
+
+def test_observed_thought_decoding_offers_the_state_laws_of_the_observed_state_only():
+    """With state laws the observed decoding offers the law of the state the observation shows (in a
+    fully seen room Leave Explored Rooms, never Explore Unfinished Rooms), so the name chosen is true."""
+    from llawco.analysts import laws_of
+
+    pool = [Law(*nd) for nd in laws_of("re_explore", state_laws=True)]
+    pool.append(Law("Prioritize Containers", "Fetch a container early."))
+    planner = LLawCoPlanner(law_set=pool, constrained=True, thought_decoding="observed", room_fact="status")
+    seen = OBS.replace("here: <Bedroom> (4000) part:", "here: <Bedroom> (4000) all:")
+    assert planner.observed_thoughts(OBS) == ("Explore Unfinished Rooms | partly explored",
+                                              "Prioritize Containers | holding 1 target")
+    assert planner.observed_thoughts(seen) == ("Leave Explored Rooms | fully explored",
+                                               "Prioritize Containers | holding 1 target")
+    # A state law is paired with its own action only, so the thought stays true of the action.
+    from jaxworld.text.menu import Option
+
+    menu = [Option("A", "explore current room <Bedroom> (4000), fully explored", None),
+            Option("B", "go to <Office> (5000)", None), Option("C", "go grasp container <bowl> (545)", None)]
+    texts = tuple(o.text for o in menu)
+    answers = planner.observed_answers(seen, menu, texts)
+    assert [a for a in answers if "Leave Explored Rooms" in a] == [
+        "Thought: Leave Explored Rooms | fully explored\nAction: go to <Office> (5000)"]
+    assert len([a for a in answers if "Prioritize Containers" in a]) == 3
+    lettered = LLawCoPlanner(law_set=pool, constrained=True, thought_decoding="observed", room_fact="status",
+                             answers="letters")
+    assert [a for a in lettered.observed_answers(seen, menu, ("A", "B", "C")) if "Leave" in a] == [
+        "Thought: Leave Explored Rooms | fully explored\nAction: B"]
+    # Without a plain law, a state law whose action is not on the menu still leaves every pair.
+    assert len(LLawCoPlanner(law_set=pool[:2], constrained=True, thought_decoding="observed",
+                             room_fact="status").observed_answers(seen, menu[2:], texts[2:])) == 1
+    # An observation without the state's line offers every law rather than none.
+    lone = LLawCoPlanner(law_set=pool[:2], constrained=True, thought_decoding="observed", room_fact="status")
+    assert len(lone.observed_thoughts("nothing to read")) == 2

@@ -233,6 +233,37 @@ def test_whole_chain_on_a_tiny_config_and_resume(tmp_path, tiny_model):
     assert os.path.isdir(run_dir / "sft" / "adapter")
 
 
+def test_pipeline_with_state_laws_writes_both_laws_of_a_state_and_cites_them_before_their_action(tmp_path, traces):
+    """`analyst.state_laws: true` through the pipeline's own stages: laws.yaml holds a state law's pair with
+    the same evidence, and reflection cites a state law only before its action."""
+    from llawco import pipeline, stages
+    from llawco.analysts import STATE_LAWS
+    from llawco.laws import cited_law, load_laws
+
+    cfg = pipeline.validate_pipeline_config(
+        {"traces": traces, "tau": 1.0, "k": 10, "filter": False, "answers": "texts", "run_dir": str(tmp_path / "run"),
+         "analyst": {"kind": "rules", "max_breaks": 10, "room_fact": "status", "state_laws": True, "full_load": 2}})
+    pipeline.run(cfg, ("analyze", "laws", "select", "reflect"))
+    laws = load_laws(str(tmp_path / "run" / "laws.yaml"))
+    by_name = {l.name: l for l in laws}
+    pairs = [[law[0] for law in STATE_LAWS[p]] for p in STATE_LAWS]
+    assert any(pair[0] in by_name for pair in pairs), [l.name for l in laws]
+    for pair in pairs:
+        assert (pair[0] in by_name) == (pair[1] in by_name)
+        if pair[0] in by_name:
+            assert by_name[pair[0]].evidence == by_name[pair[1]].evidence
+    action_of = {law[0]: law[3] for p in STATE_LAWS for law in STATE_LAWS[p]}
+    prefix = {"go_to": "go to ", "explore": "explore ", "grasp_target": "go grasp target ", "transport": "transport "}
+    seen = 0
+    for row in stages.read_jsonl(str(tmp_path / "run" / "sft.jsonl")):
+        thought, action = row["messages"][2]["content"][len("Thought: "):].split("\nAction: ")
+        law = cited_law(thought, laws)
+        if law is not None and law.name in action_of:
+            assert action.startswith(prefix[action_of[law.name]]), (thought, action)
+            seen += 1
+    assert seen
+
+
 def test_sft_replays_the_same_backbone_rows_for_every_variant(tmp_path, traces, tiny_model):
     """`sft.replay` mixes a drawn set of the backbone's imitation rows into the SFT data: the same rows
     whatever the variant's data, part of the adapter's key; `replay: 0` keeps the keys of before."""
@@ -582,6 +613,37 @@ def test_backbone_law_rows_cite_the_law_their_prompt_lists_under_law_choice_draw
     assert BackboneConfig().law_choice == ADDED_AT_DEFAULT["law_choice"] == "pool"
     with pytest.raises(ValueError, match="law_choice"):
         BackboneConfig.model_validate({"law_choice": "any"})
+
+
+def test_backbone_law_rows_under_state_laws_follow_each_state_law_with_its_action(traces):
+    """`backbone.state_laws: true`: the pool holds one law per state where a law's action turns on a state,
+    and a row cites such a law only in its state and only before its action, so that the name the
+    backbone writes is the choice (one Remember Explored Rooms before explores and before leaving fully
+    seen rooms was written, with the true fact, before explores of fully seen rooms)."""
+    from llawco.analysts import RULE_LAWS, law_holds
+    from llawco.backbone import ADDED_AT_DEFAULT, BackboneConfig, imitation_rows, law_pool
+    from llawco.laws import cited_law
+
+    pool = law_pool(state_laws=True)
+    names = [l.name for l in pool]
+    assert "Remember Explored Rooms" not in names and "Carry Full Loads" not in names
+    assert names.index("Leave Explored Rooms") + 1 == names.index("Explore Unfinished Rooms")
+    assert len(pool) == len(RULE_LAWS) + 2 and [l.name for l in law_pool()] == [n for n, _ in RULE_LAWS.values()]
+    action_of = {"Leave Explored Rooms": "go to ", "Explore Unfinished Rooms": "explore ",
+                 "Fill Your Hands First": "go grasp target ", "Deliver Full Loads": "transport "}
+    cited = collections.Counter()
+    for r in imitation_rows(traces, "texts", law_share=1.0, laws=pool, room_fact="status", law_choice="drawn"):
+        user, answer = r["messages"][1]["content"], r["messages"][2]["content"]
+        if not answer.startswith("Thought: "):
+            continue
+        thought, action = answer[len("Thought: "):].split("\nAction: ")
+        law = cited_law(thought, [l for l in pool if f"- {l.name}: " in user])
+        assert law is not None and law_holds(law, user), (thought, user)
+        if law.name in action_of:
+            assert action.startswith(action_of[law.name]), (thought, action)
+            cited[law.name] += 1
+    assert set(cited) == set(action_of), cited
+    assert BackboneConfig().state_laws is ADDED_AT_DEFAULT["state_laws"] is False
 
 
 def test_backbone_learns_from_scratch_end_to_end(tmp_path, traces):

@@ -27,6 +27,9 @@
 # in its own run_dir (the same sft_cache) with
 # "eval.overrides=[split=train,start=100000,episodes=96,batch_size=96,explore_status=true,agents.0.options.thought_decoding=observed]":
 # docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_{thought_loss,observed}_avx512_*.
+# The twenty-third session's, with the same options and backbone.state_laws=true analyst.state_laws=true
+# (one law per state) on both draws: "ablate.variants=[base,full,no_thought,no_filter]", and Full observed
+# as above: docs/cpu_study/tuning/small_trips06_explore_status_full_load2_backbone_status_drawn_state_laws_*.
 name: cpu_study_small_trips_explore_status_tune
 run_dir: runs/llawco/cpu_study_small_trips_explore_status_tune
 collect:
