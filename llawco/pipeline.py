@@ -8,6 +8,7 @@ where it stopped (the harness itself resumes episode by episode).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import Literal
 
@@ -15,12 +16,14 @@ import pydantic
 
 from agents.config import build_backends, load_config
 from agents.harness import Harness
+from agents.planners import LLMPlanner
 from jaxworld.policies import NAMES as _JAX_PLANNERS
 from jaxworld.config import ConfigPath, Section, load, resolve_path, validate
 from jaxworld.files import check_writable
 from llawco import backbone, stages
 from llawco.analysts import make_analyst
 from llawco.backbone import BackboneConfig
+from llawco.inference import LLawCoPlanner
 from llawco.laws import load_laws, save_laws
 from llawco.sections import PLANNERS, AblateConfig, RunSection
 from llawco.sft import (SFTConfig, SFTSettings, learned_settings, load_rows, served_base, train,
@@ -312,6 +315,11 @@ def run(cfg: dict, stages_to_run: tuple[str, ...] | None = None, analyst=None, b
     return report
 
 
+# The law planner's own options, which the rows without laws or thought (a ReAct seat) do not take.
+LAW_PLANNER_OPTIONS = tuple(sorted({f.name for f in dataclasses.fields(LLawCoPlanner)}
+                                   - {f.name for f in dataclasses.fields(LLMPlanner)}))
+
+
 def thinks(cfg: dict) -> bool:
     """Whether the variant trains and plays the law-citing thought (w/o Laws and w/o thought do not)."""
     return cfg["with_laws"] and cfg.get("thought", True)
@@ -340,7 +348,8 @@ def eval_config(cfg: dict, model: str | None, tuned: str | None) -> dict:
                 options["examples"] = p["sft_data"]
         else:
             seat["planner"] = cfg.get("planner", "react")
-            options.pop("laws", None)
+            for key in LAW_PLANNER_OPTIONS:  # a ReAct (or RoCo, ...) seat has no laws to cite or decode
+                options.pop(key, None)
         backend = eval_cfg["backends"].get(seat.get("backend"), {})
         if backend.get("type") == "openai" and tuned:
             # A served model: the tuned adapter is asked for by its LoRA name (see register_adapter).

@@ -464,6 +464,15 @@ def test_observed_thought_decoding_offers_every_prompt_law_with_the_fact_its_obs
     study = pipeline.load_pipeline_config(os.path.join(ROOT, "configs", "llawco", "cpu_study.yaml"), ["analyst.room_fact=here", "eval.overrides=[agents.0.options.thought_decoding=observed]"])
     seat = pipeline.eval_config(study, None, None)["agents"][0]
     assert seat["options"]["room_fact"] == "here" and seat["options"]["thoughts"] == "short"
+    # The rows without thought play ReAct (or the planners table's RoCo, ...) seats, which take none of
+    # the law planner's options: the same eval overrides must still make a planner for them.
+    from agents.planners import make_planner
+    from llawco.ablate import variant_configs
+    rows = variant_configs({**study, "ablate": {**study["ablate"], "planners": ["roco", "coela"]}})
+    for key in ("no_laws", "no_thought", "base", "planner_roco", "planner_coela"):
+        seat = pipeline.eval_config(rows[key][1], None, None)["agents"][0]
+        assert seat["planner"] != "llawco" and not set(seat["options"]) & set(pipeline.LAW_PLANNER_OPTIONS), key
+        make_planner(seat["planner"], **seat["options"])
 
 
 def test_state_laws_name_the_action_a_state_calls_for():
