@@ -130,21 +130,6 @@ def test_llawco_exits_3_when_evaluation_episodes_are_unscored(monkeypatch, capsy
     assert main(["eval", "--config", CPU_DEMO]) == 0
 
 
-def test_economy_grid_sweeps_costs_and_refuses_bad_grids(tmp_path, capsys):
-    out = tmp_path / "grid.json"
-    assert cli.main(["economy", "--split", "tdw24-test", "--episodes", "2", "--batch-size", "2",
-                     "--grid", "move_frames=9,17", "--json", str(out), "max_frames=200"]) == 0
-    printed = capsys.readouterr().out
-    assert "2 worlds" in printed and "| move_frames | heuristic | oracle |" in printed
-    data = json.loads(out.read_text())
-    assert [w["costs"] for w in data["worlds"]] == [{"move_frames": 9}, {"move_frames": 17}]
-    assert data["params"]["max_frames"] == 200
-    assert cli.main(["economy", "--episodes", "2", "--grid", "move_frames=fast"]) == 2
-    assert "--grid 'move_frames=fast': expected FIELD=INT,INT" in capsys.readouterr().err
-    assert cli.main(["economy", "--episodes", "2", "--grid", "num_agents=2,3"]) == 2
-    assert "'num_agents' is not a cost; allowed: max_frames" in capsys.readouterr().err
-
-
 def test_ablate_check_passes_on_any_committed_cpus_table_and_diffs_against_this_cpus(
         tmp_path, monkeypatch, capsys):
     """Training is deterministic on one kind of CPU only: CI moved to another CPU and the one committed quick

@@ -49,6 +49,8 @@ def test_overrides_parse_types_and_reject_bad_values():
 
 # --- costs as traced values --------------------------------------------------------------------------
 
+import json  # noqa: E402
+
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -103,6 +105,25 @@ def test_the_economy_grid_reports_every_world(tmp_path):
         assert set(w["rows"]) == {"no_containers", "rare_vs_enough"} and w["rows"]["no_containers"]["n"] == 4
         assert 0.0 <= w["heuristic"] <= 1.0 and 0.0 <= w["oracle"] <= 1.0
     assert "| move_frames | heuristic | oracle |" in economy.sweep_markdown(worlds)
+
+
+def test_economy_grid_sweeps_costs_and_refuses_bad_grids(tmp_path, capsys):
+    """`jaxworld economy --grid`: the sweep above from the command line. Beside it in this file, with its
+    batch shape, so that it runs on the programs the sweep above compiled (max_frames is a traced cost)."""
+    from jaxworld import cli as jaxworld_cli
+
+    out = tmp_path / "grid.json"
+    assert jaxworld_cli.main(["economy", "--split", "tdw24-test", "--episodes", "4", "--batch-size", "4",
+                              "--grid", "move_frames=9,17", "--json", str(out), "max_frames=200"]) == 0
+    printed = capsys.readouterr().out
+    assert "2 worlds" in printed and "| move_frames | heuristic | oracle |" in printed
+    data = json.loads(out.read_text())
+    assert [w["costs"] for w in data["worlds"]] == [{"move_frames": 9}, {"move_frames": 17}]
+    assert data["params"]["max_frames"] == 200
+    assert jaxworld_cli.main(["economy", "--episodes", "2", "--grid", "move_frames=fast"]) == 2
+    assert "--grid 'move_frames=fast': expected FIELD=INT,INT" in capsys.readouterr().err
+    assert jaxworld_cli.main(["economy", "--episodes", "2", "--grid", "num_agents=2,3"]) == 2
+    assert "'num_agents' is not a cost; allowed: max_frames" in capsys.readouterr().err
 
 
 # --- world v1 --------------------------------------------------------------------------------------
