@@ -1,414 +1,2405 @@
 laws:
+- name: Fill Your Hands First
+  description: Carrying fewer than two targets with a hand free, fetch another before the bed, unless time is short.
+  provenance:
+  - tw1-f00-p1483797-l1485477-enough-food
+  - tw1-f00-p2465567-l545023-enough-food
+  - tw1-f00-p2522369-l4249771-enough-food
+  - tw1-f00-p3107764-l3706284-enough-stuff
+  - tw1-f00-p4896640-l960769-enough-stuff
+  - tw1-f00-p7251583-l3789362-rare-food
+  - tw1-f00-p9593991-l4372951-rare-stuff
+  - tw1-f00-p9617644-l8372145-enough-stuff
+  - tw1-f01-p1328531-l9082256-enough-stuff
+  - tw1-f01-p3456134-l5899289-enough-stuff
+  - tw1-f01-p4739471-l9641947-enough-stuff
+  - tw1-f01-p5528817-l3978444-enough-stuff
+  - tw1-f01-p6562642-l3191162-rare-stuff
+  - tw1-f01-p7000960-l1892718-rare-stuff
+  - tw1-f01-p7142803-l1403130-rare-stuff
+  - tw1-f01-p9050220-l2092849-rare-stuff
+  - tw1-f01-p9965152-l7822109-enough-stuff
+  - tw1-f02-p2066633-l1207689-rare-food
+  - tw1-f02-p2928709-l908141-rare-stuff
+  - tw1-f02-p4705923-l335364-enough-food
+  - tw1-f02-p4820523-l9160246-enough-food
+  - tw1-f02-p5016511-l519103-enough-stuff
+  - tw1-f02-p5285386-l8106054-rare-food
+  - tw1-f02-p5873893-l8986197-rare-food
+  - tw1-f02-p6292724-l1978742-enough-stuff
+  - tw1-f02-p8721157-l1455315-rare-food
+  - tw1-f03-p0076998-l6511260-rare-stuff
+  - tw1-f03-p0329567-l46451-enough-stuff
+  - tw1-f03-p0427932-l7021725-enough-food
+  - tw1-f03-p0738175-l2959081-enough-stuff
+  - tw1-f03-p2439277-l2155411-rare-food
+  - tw1-f03-p4032462-l3043442-enough-food
+  - tw1-f03-p4548974-l6633936-enough-food
+  - tw1-f03-p4824235-l2520817-enough-food
+  - tw1-f03-p7144795-l635988-enough-stuff
+  - tw1-f03-p7745655-l124997-enough-food
+  - tw1-f03-p8734081-l7348333-rare-stuff
+  - tw1-f03-p9278738-l2109447-rare-stuff
+  - tw1-f03-p9528703-l2729818-enough-food
+  - tw1-f03-p9546902-l517628-rare-food
+  - tw1-f05-p0631891-l4781541-rare-food
+  - tw1-f05-p0787864-l5221446-rare-stuff
+  - tw1-f05-p3560375-l369212-rare-stuff
+  - tw1-f05-p4277359-l9302150-rare-stuff
+  - tw1-f05-p5708794-l5728369-enough-stuff
+  - tw1-f05-p7645580-l4645506-enough-stuff
+  - tw1-f05-p7791951-l9980181-enough-food
+  - tw1-f05-p8147886-l8896555-rare-stuff
+  - tw1-f05-p8151401-l8037070-enough-stuff
+  - tw1-f06-p0848979-l2132518-rare-stuff
+  - tw1-f06-p3283426-l6413739-enough-food
+  - tw1-f06-p5691512-l3158662-rare-stuff
+  - tw1-f06-p5735077-l9673929-rare-food
+  - tw1-f06-p6891950-l5695702-rare-stuff
+  - tw1-f06-p9226651-l7541211-rare-food
+  - tw1-f06-p9765550-l9320939-rare-stuff
+  - tw1-f07-p1132107-l942838-enough-stuff
+  - tw1-f07-p4771343-l7556121-enough-food
+  - tw1-f07-p4965438-l6549138-enough-stuff
+  - tw1-f07-p6572570-l8365375-enough-stuff
+  - tw1-f08-p0038204-l892860-enough-food
+  - tw1-f08-p2354782-l1089318-rare-food
+  - tw1-f08-p2522575-l1315094-rare-stuff
+  - tw1-f08-p3162840-l3011942-enough-food
+  - tw1-f08-p5912474-l6283772-rare-food
+  - tw1-f08-p7913835-l9275860-enough-stuff
+  - tw1-f08-p8992135-l3760340-enough-stuff
+  - tw1-f08-p9250528-l4586374-rare-food
+  - tw1-f08-p9262133-l550375-enough-stuff
+  - tw1-f08-p9780171-l7915937-enough-stuff
+  - tw1-f10-p2544758-l6158515-enough-food
+  - tw1-f10-p3074384-l6951326-rare-food
+  - tw1-f10-p3936206-l6793872-rare-stuff
+  - tw1-f10-p4831619-l8232503-enough-food
+  - tw1-f10-p4966442-l6536633-rare-stuff
+  - tw1-f10-p5299672-l2736714-enough-stuff
+  - tw1-f10-p6442530-l4468919-rare-stuff
+  - tw1-f10-p7635044-l9313217-rare-stuff
+  - tw1-f10-p8336187-l7810498-rare-stuff
+  - tw1-f11-p0234341-l3779363-enough-stuff
+  - tw1-f11-p1064135-l1499807-enough-food
+  - tw1-f11-p3561325-l3701796-enough-food
+  - tw1-f11-p4166814-l6507198-rare-stuff
+  - tw1-f11-p5037434-l6346936-enough-stuff
+  - tw1-f11-p5866337-l4628531-enough-food
+  - tw1-f11-p6512549-l5532078-rare-stuff
+  - tw1-f11-p6607736-l4529203-rare-stuff
+  - tw1-f11-p6713353-l6940295-rare-food
+  - tw1-f11-p7095818-l6714179-enough-food
+  - tw1-f11-p7099622-l5270385-enough-food
+  - tw1-f11-p7873508-l6383079-enough-stuff
+  - tw1-f12-p1214100-l3023095-rare-stuff
+  - tw1-f12-p2063829-l4730826-enough-stuff
+  - tw1-f12-p2278094-l7032884-rare-stuff
+  - tw1-f12-p3742365-l7012720-enough-stuff
+  - tw1-f12-p3882613-l1996280-enough-food
+  - tw1-f12-p4915149-l5504572-enough-stuff
+  - tw1-f12-p5352416-l845793-enough-food
+  - tw1-f12-p6070678-l3961916-rare-stuff
+  - tw1-f12-p6529395-l172055-rare-stuff
+  - tw1-f12-p6643260-l3911971-enough-food
+  - tw1-f12-p7435660-l4944250-enough-stuff
+  - tw1-f12-p9401347-l9817682-rare-stuff
+  - tw1-f12-p9874884-l4939071-rare-food
+  - tw1-f13-p1975087-l1542509-enough-stuff
+  - tw1-f13-p2287508-l7680553-rare-stuff
+  - tw1-f13-p2298791-l5713597-enough-food
+  - tw1-f13-p2789298-l4748644-enough-food
+  - tw1-f13-p3228102-l8916141-rare-stuff
+  - tw1-f13-p4029526-l933321-enough-food
+  - tw1-f13-p4543276-l7706415-enough-food
+  - tw1-f13-p5164417-l1409958-enough-food
+  - tw1-f13-p5250535-l1540486-enough-stuff
+  - tw1-f13-p5539923-l3317816-rare-stuff
+  - tw1-f13-p6092889-l3663257-rare-stuff
+  - tw1-f13-p6313916-l3952929-rare-stuff
+  - tw1-f13-p6664234-l4997101-rare-food
+  - tw1-f13-p7375578-l8519034-enough-food
+  - tw1-f13-p8415081-l3125699-rare-food
+  - tw1-f13-p9616994-l9205924-enough-food
+  - tw1-f15-p0519272-l1248490-rare-stuff
+  - tw1-f15-p0820958-l7008112-enough-food
+  - tw1-f15-p1188155-l3750010-rare-food
+  - tw1-f15-p2060612-l4795806-enough-food
+  - tw1-f15-p4212121-l3746914-rare-food
+  - tw1-f15-p4782558-l8321857-enough-food
+  - tw1-f15-p5200926-l3678807-enough-stuff
+  - tw1-f15-p6911552-l5897286-enough-food
+  - tw1-f15-p7066773-l125803-rare-stuff
+  - tw1-f15-p7706957-l5106495-rare-stuff
+  - tw1-f15-p7950403-l4634161-enough-food
+  - tw1-f15-p8841696-l1666525-enough-food
+  - tw1-f15-p9109341-l4274263-rare-food
+  - tw1-f15-p9818550-l2005644-enough-food
+  - tw1-f16-p0078997-l4000323-enough-stuff
+  - tw1-f16-p0193173-l4577518-enough-food
+  - tw1-f16-p0546340-l5881606-rare-stuff
+  - tw1-f16-p0745532-l1772419-enough-stuff
+  - tw1-f16-p1048940-l796734-enough-stuff
+  - tw1-f16-p1132194-l1761026-enough-food
+  - tw1-f16-p1181212-l3925287-enough-food
+  - tw1-f16-p2023741-l2612649-enough-stuff
+  - tw1-f16-p2127823-l231915-enough-food
+  - tw1-f16-p2563146-l8431563-rare-stuff
+  - tw1-f16-p3357551-l2176961-enough-food
+  - tw1-f16-p4819339-l6782637-enough-stuff
+  - tw1-f16-p5217390-l1691470-enough-stuff
+  - tw1-f16-p5894057-l6652366-enough-food
+  - tw1-f16-p6286928-l2981130-enough-food
+  - tw1-f16-p6611945-l6744375-rare-stuff
+  - tw1-f16-p7183570-l4967744-rare-stuff
+  - tw1-f16-p7397149-l7954579-rare-food
+  - tw1-f16-p7733979-l8083168-rare-food
+  - tw1-f16-p7774311-l2149107-enough-stuff
+  - tw1-f16-p8814350-l5355863-enough-stuff
+  - tw1-f16-p9174873-l8646774-enough-stuff
+  - tw1-f17-p0154830-l2435563-rare-stuff
+  - tw1-f17-p0467346-l9055816-rare-food
+  - tw1-f17-p0618597-l8387138-enough-stuff
+  - tw1-f17-p1230968-l6229776-rare-food
+  - tw1-f17-p1487435-l5793452-enough-stuff
+  - tw1-f17-p1672593-l2983325-rare-food
+  - tw1-f17-p2274417-l9339687-enough-stuff
+  - tw1-f17-p2790662-l9392841-rare-stuff
+  - tw1-f17-p2842745-l1809343-enough-stuff
+  - tw1-f17-p3651390-l9421845-rare-stuff
+  - tw1-f17-p5126732-l738417-rare-stuff
+  - tw1-f17-p5463234-l8636416-enough-food
+  - tw1-f17-p6349697-l3349273-rare-stuff
+  - tw1-f17-p6882707-l1260344-rare-food
+  - tw1-f17-p7557169-l9230130-rare-stuff
+  - tw1-f17-p8523090-l4810860-enough-food
+  - tw1-f17-p9739880-l2523110-rare-food
+  - tw1-f18-p0016753-l9662811-enough-food
+  - tw1-f18-p0520941-l9499349-enough-stuff
+  - tw1-f18-p0934642-l6709227-rare-stuff
+  - tw1-f18-p1103504-l5339446-rare-stuff
+  - tw1-f18-p1552488-l404461-rare-food
+  - tw1-f18-p2800792-l3617445-enough-stuff
+  - tw1-f18-p2968843-l9670690-enough-food
+  - tw1-f18-p3633114-l3186982-enough-food
+  - tw1-f18-p3704710-l9644543-enough-stuff
+  - tw1-f18-p5115441-l841752-rare-stuff
+  - tw1-f18-p5323069-l2112284-rare-stuff
+  - tw1-f18-p5998441-l330315-rare-stuff
+  - tw1-f18-p6162033-l1258748-enough-food
+  - tw1-f18-p6268388-l2040923-rare-food
+  - tw1-f18-p6303318-l6439556-enough-stuff
+  - tw1-f18-p8294243-l7401592-rare-stuff
+  - tw1-f18-p8320948-l1338808-rare-food
+  - tw1-f18-p8330049-l4530180-rare-food
+  - tw1-f18-p8603924-l7659874-enough-stuff
+  - tw1-f20-p1301217-l6659336-enough-stuff
+  - tw1-f20-p1557146-l9167316-enough-stuff
+  - tw1-f20-p2241321-l7468007-rare-stuff
+  - tw1-f20-p4510764-l5418296-enough-stuff
+  - tw1-f20-p4834845-l560609-enough-food
+  - tw1-f20-p4969422-l7247718-enough-stuff
+  - tw1-f20-p7162343-l3744808-enough-food
+  - tw1-f20-p7271640-l9429841-rare-stuff
+  - tw1-f20-p8878608-l7376082-enough-food
+  - tw1-f21-p2530020-l9735147-rare-stuff
+  - tw1-f21-p2881417-l7484366-rare-food
+  - tw1-f21-p3304062-l8182041-enough-stuff
+  - tw1-f21-p4218073-l6026196-enough-food
+  - tw1-f21-p6819908-l7508696-rare-food
+  - tw1-f21-p6881538-l7790968-enough-food
+  - tw1-f21-p8343540-l3301021-enough-food
+  - tw1-f21-p8351045-l1286907-enough-food
+  - tw1-f21-p8713213-l1421701-rare-stuff
+  - tw1-f21-p9689026-l5111741-enough-food
+  - tw1-f22-p0210021-l320196-rare-food
+  - tw1-f22-p0831147-l417891-rare-stuff
+  - tw1-f22-p2891307-l5835461-enough-stuff
+  - tw1-f22-p3035946-l7108576-enough-food
+  - tw1-f22-p3708017-l2444584-rare-stuff
+  - tw1-f22-p3848329-l1233679-rare-stuff
+  - tw1-f22-p4455573-l1043401-rare-stuff
+  - tw1-f22-p6347080-l7906566-enough-stuff
+  - tw1-f22-p6628256-l9198623-rare-food
+  - tw1-f22-p7029371-l6975958-enough-food
+  - tw1-f22-p7335569-l8307118-enough-food
+  - tw1-f22-p7371404-l6106155-rare-food
+  - tw1-f22-p7395700-l7620262-enough-stuff
+  - tw1-f22-p7741325-l2804115-rare-food
+  - tw1-f23-p0666305-l302429-rare-stuff
+  - tw1-f23-p0746092-l7382927-enough-stuff
+  - tw1-f23-p0851176-l1742864-enough-stuff
+  - tw1-f23-p2523612-l7964674-rare-food
+  - tw1-f23-p2551894-l517904-rare-food
+  - tw1-f23-p2662091-l1937125-rare-stuff
+  - tw1-f23-p2923439-l1869992-enough-stuff
+  - tw1-f23-p5887534-l5608353-enough-stuff
+  - tw1-f23-p5966826-l8289380-enough-stuff
+  - tw1-f23-p6454747-l1420929-enough-food
+  - tw1-f23-p6688357-l121641-enough-stuff
+  - tw1-f23-p8546929-l2639251-enough-food
+  - tw1-f23-p9569899-l8175874-rare-stuff
+  - tw1-f23-p9692465-l7730618-rare-food
+  - tw1-f23-p9870064-l502695-enough-stuff
+  - tw1-f25-p0419866-l6006100-rare-food
+  - tw1-f25-p1122010-l2414631-enough-stuff
+  - tw1-f25-p1372617-l1787152-enough-stuff
+  - tw1-f25-p1460683-l6947677-enough-stuff
+  - tw1-f25-p1550313-l8245707-rare-food
+  - tw1-f25-p2985261-l3144479-enough-food
+  - tw1-f25-p3294716-l644641-rare-stuff
+  - tw1-f25-p4003046-l2728821-enough-stuff
+  - tw1-f25-p4780175-l3773639-rare-food
+  - tw1-f25-p5962367-l6928295-enough-food
+  - tw1-f25-p6328773-l4417092-rare-food
+  - tw1-f25-p7064417-l8581680-rare-food
+  - tw1-f25-p7535425-l9066898-enough-stuff
+  - tw1-f25-p7561817-l7637192-rare-food
+  - tw1-f25-p7648089-l7606513-enough-stuff
+  - tw1-f25-p7714430-l998227-rare-stuff
+  - tw1-f25-p7924450-l510326-enough-stuff
+  - tw1-f25-p8238067-l2703245-rare-stuff
+  - tw1-f25-p9234038-l1197772-enough-stuff
+  - tw1-f25-p9672911-l9763205-rare-food
+  - tw1-f26-p0955848-l5988296-rare-food
+  - tw1-f26-p1282592-l1490362-rare-stuff
+  - tw1-f26-p2887259-l2400668-rare-stuff
+  - tw1-f26-p3005695-l1695284-enough-stuff
+  - tw1-f26-p3069226-l2288369-rare-food
+  - tw1-f26-p3104465-l8991267-enough-food
+  - tw1-f26-p3448484-l4262233-enough-stuff
+  - tw1-f26-p3607901-l8222231-enough-food
+  - tw1-f26-p4333393-l3682474-rare-food
+  - tw1-f26-p6271788-l2755639-rare-stuff
+  - tw1-f26-p6287958-l9267310-enough-stuff
+  - tw1-f26-p7140042-l4083505-rare-stuff
+  - tw1-f26-p7230856-l571455-rare-stuff
+  - tw1-f26-p9389676-l6526397-enough-stuff
+  - tw1-f26-p9575730-l6173140-enough-stuff
+  - tw1-f27-p0204737-l8623187-enough-stuff
+  - tw1-f27-p1642184-l860386-rare-food
+  - tw1-f27-p2495918-l1265378-rare-stuff
+  - tw1-f27-p3665313-l2511670-enough-food
+  - tw1-f27-p4274558-l9854574-rare-food
+  - tw1-f27-p4806430-l9561419-enough-food
+  - tw1-f27-p5492015-l1808790-enough-food
+  - tw1-f27-p5901834-l173746-enough-stuff
+  - tw1-f27-p6308295-l1847191-enough-food
+  - tw1-f27-p7017617-l1593517-rare-food
+  - tw1-f27-p7796429-l8074299-rare-stuff
+  - tw1-f27-p8329096-l4797657-enough-stuff
+  - tw1-f27-p9921324-l9192652-rare-food
+  - tw1-f27-p9950210-l5762288-rare-food
+  - tw1-f28-p0237076-l1009248-enough-stuff
+  - tw1-f28-p1628448-l6338930-rare-food
+  - tw1-f28-p2556461-l1458619-enough-food
+  - tw1-f28-p3283109-l4497984-enough-stuff
+  - tw1-f28-p4025909-l6622156-enough-stuff
+  - tw1-f28-p4898591-l8226082-enough-food
+  - tw1-f28-p6147339-l7103462-enough-food
+  - tw1-f28-p6151794-l3747655-enough-stuff
+  - tw1-f28-p7396061-l7650894-enough-food
+  - tw1-f28-p7437473-l7896388-rare-food
+  - tw1-f30-p1633522-l1425952-enough-food
+  - tw1-f30-p1675125-l1256250-enough-food
+  - tw1-f30-p1823321-l7340857-enough-stuff
+  - tw1-f30-p1833717-l4749206-rare-food
+  - tw1-f30-p2308186-l3164158-enough-stuff
+  - tw1-f30-p2974252-l1608571-enough-stuff
+  - tw1-f30-p3320793-l1713470-enough-food
+  - tw1-f30-p3382002-l9049990-rare-food
+  - tw1-f30-p3734116-l4772449-rare-stuff
+  - tw1-f30-p3936642-l5868224-rare-food
+  - tw1-f30-p4014671-l9336710-rare-stuff
+  - tw1-f30-p4661214-l8941680-enough-stuff
+  - tw1-f30-p5001799-l9371164-rare-food
+  - tw1-f30-p5131623-l4315016-rare-food
+  - tw1-f30-p6026783-l64003-rare-stuff
+  - tw1-f30-p6056060-l1485414-enough-stuff
+  - tw1-f30-p6289715-l285116-rare-food
+  - tw1-f30-p6419761-l1946843-enough-food
+  - tw1-f30-p6888116-l2040933-enough-food
+  - tw1-f30-p6966154-l7370975-rare-food
+  - tw1-f30-p7030914-l6318835-rare-food
+  - tw1-f30-p7225607-l8865334-enough-stuff
+  - tw1-f30-p7746120-l9622992-rare-food
+  - tw1-f30-p8828703-l2705696-rare-food
+  - tw1-f30-p9095042-l807016-enough-stuff
+  - tw1-f30-p9745852-l5839952-rare-stuff
+  - tw1-f31-p1102612-l8816907-rare-stuff
+  - tw1-f31-p1912565-l5965086-rare-stuff
+  - tw1-f31-p4565047-l7442931-enough-stuff
+  - tw1-f31-p5531560-l5039077-rare-food
+  - tw1-f31-p6034560-l5007936-rare-food
+  - tw1-f31-p7686429-l8707565-rare-stuff
+  - tw1-f31-p7876851-l5791681-rare-food
+  - tw1-f31-p8244575-l3577710-enough-stuff
+  - tw1-f31-p9560564-l9797623-enough-stuff
+  - tw1-f31-p9584657-l2599976-rare-stuff
+  - tw1-f32-p0128396-l5071227-rare-food
+  - tw1-f32-p3942894-l3995798-enough-stuff
+  - tw1-f32-p4878949-l3182868-rare-stuff
+  - tw1-f32-p5456509-l4417238-rare-stuff
+  - tw1-f32-p6439929-l923886-rare-food
+  - tw1-f32-p7329516-l5808193-enough-food
+  - tw1-f32-p7362682-l7115293-rare-stuff
+  - tw1-f32-p8641167-l5041714-enough-food
+  - tw1-f32-p9401025-l6991325-enough-food
+  - tw1-f33-p0039298-l921461-enough-food
+  - tw1-f33-p1101765-l7532618-enough-stuff
+  - tw1-f33-p1342696-l7484950-enough-food
+  - tw1-f33-p3552720-l2212458-rare-stuff
+  - tw1-f33-p3562408-l173906-rare-food
+  - tw1-f33-p6303541-l1352805-rare-food
+  - tw1-f33-p6493581-l1319232-enough-food
+  - tw1-f33-p7123986-l5752177-enough-food
+  - tw1-f33-p7727974-l541373-enough-stuff
+  - tw1-f33-p8775253-l2464133-rare-stuff
+  - tw1-f33-p8945809-l1877890-rare-food
+  - tw1-f35-p1788136-l6327096-rare-stuff
+  - tw1-f35-p3319720-l8635960-rare-stuff
+  - tw1-f35-p4789569-l7931960-enough-stuff
+  - tw1-f35-p5107946-l5834864-rare-stuff
+  - tw1-f35-p5871818-l473866-enough-stuff
+  - tw1-f35-p6193251-l9751062-rare-food
+  - tw1-f35-p6210838-l3728383-enough-food
+  - tw1-f35-p6371668-l7368725-enough-stuff
+  - tw1-f35-p8955515-l8263774-enough-stuff
+  - tw1-f35-p9364883-l9905288-enough-stuff
+  - tw1-f35-p9454903-l1183329-rare-stuff
+  - tw1-f36-p1611467-l4680557-enough-stuff
+  - tw1-f36-p2036881-l7219133-enough-stuff
+  - tw1-f36-p2802643-l1314481-enough-food
+  - tw1-f36-p3073409-l6348274-rare-stuff
+  - tw1-f36-p3087852-l6093280-enough-food
+  - tw1-f36-p4424523-l8530796-rare-food
+  - tw1-f36-p5479265-l1545092-enough-stuff
+  - tw1-f36-p6677872-l3161871-enough-stuff
+  - tw1-f36-p8262117-l1245540-rare-stuff
+  - tw1-f36-p9479441-l8881476-enough-stuff
+  - tw1-f37-p0175516-l5585549-enough-food
+  - tw1-f37-p0717570-l8798407-enough-stuff
+  - tw1-f37-p2023254-l1812859-rare-food
+  - tw1-f37-p2821152-l155061-rare-food
+  - tw1-f37-p3339594-l6626973-enough-food
+  - tw1-f37-p4808754-l5122265-enough-food
+  - tw1-f37-p5153143-l9546252-rare-food
+  - tw1-f37-p5240556-l7378348-rare-stuff
+  - tw1-f37-p5286766-l7431614-rare-stuff
+  - tw1-f37-p6491545-l8122429-rare-food
+  - tw1-f37-p6497160-l5796323-rare-food
+  - tw1-f37-p9210509-l7118302-enough-stuff
+  - tw1-f37-p9518099-l3265367-enough-stuff
+  - tw1-f38-p1005081-l2614367-enough-food
+  - tw1-f38-p1206238-l8192464-enough-food
+  - tw1-f38-p1477123-l9782860-enough-stuff
+  - tw1-f38-p1714538-l8290810-enough-stuff
+  - tw1-f38-p2889267-l6455516-enough-stuff
+  - tw1-f38-p4995652-l7703763-enough-food
+  - tw1-f38-p5420412-l5381712-enough-stuff
+  - tw1-f38-p6411298-l4451032-rare-food
+  - tw1-f38-p6586395-l2898849-enough-food
+  - tw1-f38-p6819921-l951763-rare-stuff
+  - tw1-f38-p7163735-l56965-enough-food
+  - tw1-f38-p7498835-l1577458-rare-food
+  - tw1-f38-p8078321-l6187112-rare-food
+  - tw1-f38-p8625552-l3769655-enough-food
+  - tw1-f38-p9092379-l7685021-enough-stuff
+  - tw1-f38-p9113838-l4785640-rare-stuff
+  - tw1-f38-p9641483-l8644464-enough-food
+  - tw1-f38-p9688368-l3420229-enough-food
+  - tw1-f38-p9762043-l347013-enough-food
+  - tw1-f38-p9769361-l452636-rare-food
+  evidence:
+    failed: 409
+    successful: 92
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.3793
+- name: Deliver Full Loads
+  description: With two targets or no hand free, take the load to the bed.
+  provenance:
+  - tw1-f00-p1483797-l1485477-enough-food
+  - tw1-f00-p2465567-l545023-enough-food
+  - tw1-f00-p2522369-l4249771-enough-food
+  - tw1-f00-p3107764-l3706284-enough-stuff
+  - tw1-f00-p4896640-l960769-enough-stuff
+  - tw1-f00-p7251583-l3789362-rare-food
+  - tw1-f00-p9593991-l4372951-rare-stuff
+  - tw1-f00-p9617644-l8372145-enough-stuff
+  - tw1-f01-p1328531-l9082256-enough-stuff
+  - tw1-f01-p3456134-l5899289-enough-stuff
+  - tw1-f01-p4739471-l9641947-enough-stuff
+  - tw1-f01-p5528817-l3978444-enough-stuff
+  - tw1-f01-p6562642-l3191162-rare-stuff
+  - tw1-f01-p7000960-l1892718-rare-stuff
+  - tw1-f01-p7142803-l1403130-rare-stuff
+  - tw1-f01-p9050220-l2092849-rare-stuff
+  - tw1-f01-p9965152-l7822109-enough-stuff
+  - tw1-f02-p2066633-l1207689-rare-food
+  - tw1-f02-p2928709-l908141-rare-stuff
+  - tw1-f02-p4705923-l335364-enough-food
+  - tw1-f02-p4820523-l9160246-enough-food
+  - tw1-f02-p5016511-l519103-enough-stuff
+  - tw1-f02-p5285386-l8106054-rare-food
+  - tw1-f02-p5873893-l8986197-rare-food
+  - tw1-f02-p6292724-l1978742-enough-stuff
+  - tw1-f02-p8721157-l1455315-rare-food
+  - tw1-f03-p0076998-l6511260-rare-stuff
+  - tw1-f03-p0329567-l46451-enough-stuff
+  - tw1-f03-p0427932-l7021725-enough-food
+  - tw1-f03-p0738175-l2959081-enough-stuff
+  - tw1-f03-p2439277-l2155411-rare-food
+  - tw1-f03-p4032462-l3043442-enough-food
+  - tw1-f03-p4548974-l6633936-enough-food
+  - tw1-f03-p4824235-l2520817-enough-food
+  - tw1-f03-p7144795-l635988-enough-stuff
+  - tw1-f03-p7745655-l124997-enough-food
+  - tw1-f03-p8734081-l7348333-rare-stuff
+  - tw1-f03-p9278738-l2109447-rare-stuff
+  - tw1-f03-p9528703-l2729818-enough-food
+  - tw1-f03-p9546902-l517628-rare-food
+  - tw1-f05-p0631891-l4781541-rare-food
+  - tw1-f05-p0787864-l5221446-rare-stuff
+  - tw1-f05-p3560375-l369212-rare-stuff
+  - tw1-f05-p4277359-l9302150-rare-stuff
+  - tw1-f05-p5708794-l5728369-enough-stuff
+  - tw1-f05-p7645580-l4645506-enough-stuff
+  - tw1-f05-p7791951-l9980181-enough-food
+  - tw1-f05-p8147886-l8896555-rare-stuff
+  - tw1-f05-p8151401-l8037070-enough-stuff
+  - tw1-f06-p0848979-l2132518-rare-stuff
+  - tw1-f06-p3283426-l6413739-enough-food
+  - tw1-f06-p5691512-l3158662-rare-stuff
+  - tw1-f06-p5735077-l9673929-rare-food
+  - tw1-f06-p6891950-l5695702-rare-stuff
+  - tw1-f06-p9226651-l7541211-rare-food
+  - tw1-f06-p9765550-l9320939-rare-stuff
+  - tw1-f07-p1132107-l942838-enough-stuff
+  - tw1-f07-p4771343-l7556121-enough-food
+  - tw1-f07-p4965438-l6549138-enough-stuff
+  - tw1-f07-p6572570-l8365375-enough-stuff
+  - tw1-f08-p0038204-l892860-enough-food
+  - tw1-f08-p2354782-l1089318-rare-food
+  - tw1-f08-p2522575-l1315094-rare-stuff
+  - tw1-f08-p3162840-l3011942-enough-food
+  - tw1-f08-p5912474-l6283772-rare-food
+  - tw1-f08-p7913835-l9275860-enough-stuff
+  - tw1-f08-p8992135-l3760340-enough-stuff
+  - tw1-f08-p9250528-l4586374-rare-food
+  - tw1-f08-p9262133-l550375-enough-stuff
+  - tw1-f08-p9780171-l7915937-enough-stuff
+  - tw1-f10-p2544758-l6158515-enough-food
+  - tw1-f10-p3074384-l6951326-rare-food
+  - tw1-f10-p3936206-l6793872-rare-stuff
+  - tw1-f10-p4831619-l8232503-enough-food
+  - tw1-f10-p4966442-l6536633-rare-stuff
+  - tw1-f10-p5299672-l2736714-enough-stuff
+  - tw1-f10-p6442530-l4468919-rare-stuff
+  - tw1-f10-p7635044-l9313217-rare-stuff
+  - tw1-f10-p8336187-l7810498-rare-stuff
+  - tw1-f11-p0234341-l3779363-enough-stuff
+  - tw1-f11-p1064135-l1499807-enough-food
+  - tw1-f11-p3561325-l3701796-enough-food
+  - tw1-f11-p4166814-l6507198-rare-stuff
+  - tw1-f11-p5037434-l6346936-enough-stuff
+  - tw1-f11-p5866337-l4628531-enough-food
+  - tw1-f11-p6512549-l5532078-rare-stuff
+  - tw1-f11-p6607736-l4529203-rare-stuff
+  - tw1-f11-p6713353-l6940295-rare-food
+  - tw1-f11-p7095818-l6714179-enough-food
+  - tw1-f11-p7099622-l5270385-enough-food
+  - tw1-f11-p7873508-l6383079-enough-stuff
+  - tw1-f12-p1214100-l3023095-rare-stuff
+  - tw1-f12-p2063829-l4730826-enough-stuff
+  - tw1-f12-p2278094-l7032884-rare-stuff
+  - tw1-f12-p3742365-l7012720-enough-stuff
+  - tw1-f12-p3882613-l1996280-enough-food
+  - tw1-f12-p4915149-l5504572-enough-stuff
+  - tw1-f12-p5352416-l845793-enough-food
+  - tw1-f12-p6070678-l3961916-rare-stuff
+  - tw1-f12-p6529395-l172055-rare-stuff
+  - tw1-f12-p6643260-l3911971-enough-food
+  - tw1-f12-p7435660-l4944250-enough-stuff
+  - tw1-f12-p9401347-l9817682-rare-stuff
+  - tw1-f12-p9874884-l4939071-rare-food
+  - tw1-f13-p1975087-l1542509-enough-stuff
+  - tw1-f13-p2287508-l7680553-rare-stuff
+  - tw1-f13-p2298791-l5713597-enough-food
+  - tw1-f13-p2789298-l4748644-enough-food
+  - tw1-f13-p3228102-l8916141-rare-stuff
+  - tw1-f13-p4029526-l933321-enough-food
+  - tw1-f13-p4543276-l7706415-enough-food
+  - tw1-f13-p5164417-l1409958-enough-food
+  - tw1-f13-p5250535-l1540486-enough-stuff
+  - tw1-f13-p5539923-l3317816-rare-stuff
+  - tw1-f13-p6092889-l3663257-rare-stuff
+  - tw1-f13-p6313916-l3952929-rare-stuff
+  - tw1-f13-p6664234-l4997101-rare-food
+  - tw1-f13-p7375578-l8519034-enough-food
+  - tw1-f13-p8415081-l3125699-rare-food
+  - tw1-f13-p9616994-l9205924-enough-food
+  - tw1-f15-p0519272-l1248490-rare-stuff
+  - tw1-f15-p0820958-l7008112-enough-food
+  - tw1-f15-p1188155-l3750010-rare-food
+  - tw1-f15-p2060612-l4795806-enough-food
+  - tw1-f15-p4212121-l3746914-rare-food
+  - tw1-f15-p4782558-l8321857-enough-food
+  - tw1-f15-p5200926-l3678807-enough-stuff
+  - tw1-f15-p6911552-l5897286-enough-food
+  - tw1-f15-p7066773-l125803-rare-stuff
+  - tw1-f15-p7706957-l5106495-rare-stuff
+  - tw1-f15-p7950403-l4634161-enough-food
+  - tw1-f15-p8841696-l1666525-enough-food
+  - tw1-f15-p9109341-l4274263-rare-food
+  - tw1-f15-p9818550-l2005644-enough-food
+  - tw1-f16-p0078997-l4000323-enough-stuff
+  - tw1-f16-p0193173-l4577518-enough-food
+  - tw1-f16-p0546340-l5881606-rare-stuff
+  - tw1-f16-p0745532-l1772419-enough-stuff
+  - tw1-f16-p1048940-l796734-enough-stuff
+  - tw1-f16-p1132194-l1761026-enough-food
+  - tw1-f16-p1181212-l3925287-enough-food
+  - tw1-f16-p2023741-l2612649-enough-stuff
+  - tw1-f16-p2127823-l231915-enough-food
+  - tw1-f16-p2563146-l8431563-rare-stuff
+  - tw1-f16-p3357551-l2176961-enough-food
+  - tw1-f16-p4819339-l6782637-enough-stuff
+  - tw1-f16-p5217390-l1691470-enough-stuff
+  - tw1-f16-p5894057-l6652366-enough-food
+  - tw1-f16-p6286928-l2981130-enough-food
+  - tw1-f16-p6611945-l6744375-rare-stuff
+  - tw1-f16-p7183570-l4967744-rare-stuff
+  - tw1-f16-p7397149-l7954579-rare-food
+  - tw1-f16-p7733979-l8083168-rare-food
+  - tw1-f16-p7774311-l2149107-enough-stuff
+  - tw1-f16-p8814350-l5355863-enough-stuff
+  - tw1-f16-p9174873-l8646774-enough-stuff
+  - tw1-f17-p0154830-l2435563-rare-stuff
+  - tw1-f17-p0467346-l9055816-rare-food
+  - tw1-f17-p0618597-l8387138-enough-stuff
+  - tw1-f17-p1230968-l6229776-rare-food
+  - tw1-f17-p1487435-l5793452-enough-stuff
+  - tw1-f17-p1672593-l2983325-rare-food
+  - tw1-f17-p2274417-l9339687-enough-stuff
+  - tw1-f17-p2790662-l9392841-rare-stuff
+  - tw1-f17-p2842745-l1809343-enough-stuff
+  - tw1-f17-p3651390-l9421845-rare-stuff
+  - tw1-f17-p5126732-l738417-rare-stuff
+  - tw1-f17-p5463234-l8636416-enough-food
+  - tw1-f17-p6349697-l3349273-rare-stuff
+  - tw1-f17-p6882707-l1260344-rare-food
+  - tw1-f17-p7557169-l9230130-rare-stuff
+  - tw1-f17-p8523090-l4810860-enough-food
+  - tw1-f17-p9739880-l2523110-rare-food
+  - tw1-f18-p0016753-l9662811-enough-food
+  - tw1-f18-p0520941-l9499349-enough-stuff
+  - tw1-f18-p0934642-l6709227-rare-stuff
+  - tw1-f18-p1103504-l5339446-rare-stuff
+  - tw1-f18-p1552488-l404461-rare-food
+  - tw1-f18-p2800792-l3617445-enough-stuff
+  - tw1-f18-p2968843-l9670690-enough-food
+  - tw1-f18-p3633114-l3186982-enough-food
+  - tw1-f18-p3704710-l9644543-enough-stuff
+  - tw1-f18-p5115441-l841752-rare-stuff
+  - tw1-f18-p5323069-l2112284-rare-stuff
+  - tw1-f18-p5998441-l330315-rare-stuff
+  - tw1-f18-p6162033-l1258748-enough-food
+  - tw1-f18-p6268388-l2040923-rare-food
+  - tw1-f18-p6303318-l6439556-enough-stuff
+  - tw1-f18-p8294243-l7401592-rare-stuff
+  - tw1-f18-p8320948-l1338808-rare-food
+  - tw1-f18-p8330049-l4530180-rare-food
+  - tw1-f18-p8603924-l7659874-enough-stuff
+  - tw1-f20-p1301217-l6659336-enough-stuff
+  - tw1-f20-p1557146-l9167316-enough-stuff
+  - tw1-f20-p2241321-l7468007-rare-stuff
+  - tw1-f20-p4510764-l5418296-enough-stuff
+  - tw1-f20-p4834845-l560609-enough-food
+  - tw1-f20-p4969422-l7247718-enough-stuff
+  - tw1-f20-p7162343-l3744808-enough-food
+  - tw1-f20-p7271640-l9429841-rare-stuff
+  - tw1-f20-p8878608-l7376082-enough-food
+  - tw1-f21-p2530020-l9735147-rare-stuff
+  - tw1-f21-p2881417-l7484366-rare-food
+  - tw1-f21-p3304062-l8182041-enough-stuff
+  - tw1-f21-p4218073-l6026196-enough-food
+  - tw1-f21-p6819908-l7508696-rare-food
+  - tw1-f21-p6881538-l7790968-enough-food
+  - tw1-f21-p8343540-l3301021-enough-food
+  - tw1-f21-p8351045-l1286907-enough-food
+  - tw1-f21-p8713213-l1421701-rare-stuff
+  - tw1-f21-p9689026-l5111741-enough-food
+  - tw1-f22-p0210021-l320196-rare-food
+  - tw1-f22-p0831147-l417891-rare-stuff
+  - tw1-f22-p2891307-l5835461-enough-stuff
+  - tw1-f22-p3035946-l7108576-enough-food
+  - tw1-f22-p3708017-l2444584-rare-stuff
+  - tw1-f22-p3848329-l1233679-rare-stuff
+  - tw1-f22-p4455573-l1043401-rare-stuff
+  - tw1-f22-p6347080-l7906566-enough-stuff
+  - tw1-f22-p6628256-l9198623-rare-food
+  - tw1-f22-p7029371-l6975958-enough-food
+  - tw1-f22-p7335569-l8307118-enough-food
+  - tw1-f22-p7371404-l6106155-rare-food
+  - tw1-f22-p7395700-l7620262-enough-stuff
+  - tw1-f22-p7741325-l2804115-rare-food
+  - tw1-f23-p0666305-l302429-rare-stuff
+  - tw1-f23-p0746092-l7382927-enough-stuff
+  - tw1-f23-p0851176-l1742864-enough-stuff
+  - tw1-f23-p2523612-l7964674-rare-food
+  - tw1-f23-p2551894-l517904-rare-food
+  - tw1-f23-p2662091-l1937125-rare-stuff
+  - tw1-f23-p2923439-l1869992-enough-stuff
+  - tw1-f23-p5887534-l5608353-enough-stuff
+  - tw1-f23-p5966826-l8289380-enough-stuff
+  - tw1-f23-p6454747-l1420929-enough-food
+  - tw1-f23-p6688357-l121641-enough-stuff
+  - tw1-f23-p8546929-l2639251-enough-food
+  - tw1-f23-p9569899-l8175874-rare-stuff
+  - tw1-f23-p9692465-l7730618-rare-food
+  - tw1-f23-p9870064-l502695-enough-stuff
+  - tw1-f25-p0419866-l6006100-rare-food
+  - tw1-f25-p1122010-l2414631-enough-stuff
+  - tw1-f25-p1372617-l1787152-enough-stuff
+  - tw1-f25-p1460683-l6947677-enough-stuff
+  - tw1-f25-p1550313-l8245707-rare-food
+  - tw1-f25-p2985261-l3144479-enough-food
+  - tw1-f25-p3294716-l644641-rare-stuff
+  - tw1-f25-p4003046-l2728821-enough-stuff
+  - tw1-f25-p4780175-l3773639-rare-food
+  - tw1-f25-p5962367-l6928295-enough-food
+  - tw1-f25-p6328773-l4417092-rare-food
+  - tw1-f25-p7064417-l8581680-rare-food
+  - tw1-f25-p7535425-l9066898-enough-stuff
+  - tw1-f25-p7561817-l7637192-rare-food
+  - tw1-f25-p7648089-l7606513-enough-stuff
+  - tw1-f25-p7714430-l998227-rare-stuff
+  - tw1-f25-p7924450-l510326-enough-stuff
+  - tw1-f25-p8238067-l2703245-rare-stuff
+  - tw1-f25-p9234038-l1197772-enough-stuff
+  - tw1-f25-p9672911-l9763205-rare-food
+  - tw1-f26-p0955848-l5988296-rare-food
+  - tw1-f26-p1282592-l1490362-rare-stuff
+  - tw1-f26-p2887259-l2400668-rare-stuff
+  - tw1-f26-p3005695-l1695284-enough-stuff
+  - tw1-f26-p3069226-l2288369-rare-food
+  - tw1-f26-p3104465-l8991267-enough-food
+  - tw1-f26-p3448484-l4262233-enough-stuff
+  - tw1-f26-p3607901-l8222231-enough-food
+  - tw1-f26-p4333393-l3682474-rare-food
+  - tw1-f26-p6271788-l2755639-rare-stuff
+  - tw1-f26-p6287958-l9267310-enough-stuff
+  - tw1-f26-p7140042-l4083505-rare-stuff
+  - tw1-f26-p7230856-l571455-rare-stuff
+  - tw1-f26-p9389676-l6526397-enough-stuff
+  - tw1-f26-p9575730-l6173140-enough-stuff
+  - tw1-f27-p0204737-l8623187-enough-stuff
+  - tw1-f27-p1642184-l860386-rare-food
+  - tw1-f27-p2495918-l1265378-rare-stuff
+  - tw1-f27-p3665313-l2511670-enough-food
+  - tw1-f27-p4274558-l9854574-rare-food
+  - tw1-f27-p4806430-l9561419-enough-food
+  - tw1-f27-p5492015-l1808790-enough-food
+  - tw1-f27-p5901834-l173746-enough-stuff
+  - tw1-f27-p6308295-l1847191-enough-food
+  - tw1-f27-p7017617-l1593517-rare-food
+  - tw1-f27-p7796429-l8074299-rare-stuff
+  - tw1-f27-p8329096-l4797657-enough-stuff
+  - tw1-f27-p9921324-l9192652-rare-food
+  - tw1-f27-p9950210-l5762288-rare-food
+  - tw1-f28-p0237076-l1009248-enough-stuff
+  - tw1-f28-p1628448-l6338930-rare-food
+  - tw1-f28-p2556461-l1458619-enough-food
+  - tw1-f28-p3283109-l4497984-enough-stuff
+  - tw1-f28-p4025909-l6622156-enough-stuff
+  - tw1-f28-p4898591-l8226082-enough-food
+  - tw1-f28-p6147339-l7103462-enough-food
+  - tw1-f28-p6151794-l3747655-enough-stuff
+  - tw1-f28-p7396061-l7650894-enough-food
+  - tw1-f28-p7437473-l7896388-rare-food
+  - tw1-f30-p1633522-l1425952-enough-food
+  - tw1-f30-p1675125-l1256250-enough-food
+  - tw1-f30-p1823321-l7340857-enough-stuff
+  - tw1-f30-p1833717-l4749206-rare-food
+  - tw1-f30-p2308186-l3164158-enough-stuff
+  - tw1-f30-p2974252-l1608571-enough-stuff
+  - tw1-f30-p3320793-l1713470-enough-food
+  - tw1-f30-p3382002-l9049990-rare-food
+  - tw1-f30-p3734116-l4772449-rare-stuff
+  - tw1-f30-p3936642-l5868224-rare-food
+  - tw1-f30-p4014671-l9336710-rare-stuff
+  - tw1-f30-p4661214-l8941680-enough-stuff
+  - tw1-f30-p5001799-l9371164-rare-food
+  - tw1-f30-p5131623-l4315016-rare-food
+  - tw1-f30-p6026783-l64003-rare-stuff
+  - tw1-f30-p6056060-l1485414-enough-stuff
+  - tw1-f30-p6289715-l285116-rare-food
+  - tw1-f30-p6419761-l1946843-enough-food
+  - tw1-f30-p6888116-l2040933-enough-food
+  - tw1-f30-p6966154-l7370975-rare-food
+  - tw1-f30-p7030914-l6318835-rare-food
+  - tw1-f30-p7225607-l8865334-enough-stuff
+  - tw1-f30-p7746120-l9622992-rare-food
+  - tw1-f30-p8828703-l2705696-rare-food
+  - tw1-f30-p9095042-l807016-enough-stuff
+  - tw1-f30-p9745852-l5839952-rare-stuff
+  - tw1-f31-p1102612-l8816907-rare-stuff
+  - tw1-f31-p1912565-l5965086-rare-stuff
+  - tw1-f31-p4565047-l7442931-enough-stuff
+  - tw1-f31-p5531560-l5039077-rare-food
+  - tw1-f31-p6034560-l5007936-rare-food
+  - tw1-f31-p7686429-l8707565-rare-stuff
+  - tw1-f31-p7876851-l5791681-rare-food
+  - tw1-f31-p8244575-l3577710-enough-stuff
+  - tw1-f31-p9560564-l9797623-enough-stuff
+  - tw1-f31-p9584657-l2599976-rare-stuff
+  - tw1-f32-p0128396-l5071227-rare-food
+  - tw1-f32-p3942894-l3995798-enough-stuff
+  - tw1-f32-p4878949-l3182868-rare-stuff
+  - tw1-f32-p5456509-l4417238-rare-stuff
+  - tw1-f32-p6439929-l923886-rare-food
+  - tw1-f32-p7329516-l5808193-enough-food
+  - tw1-f32-p7362682-l7115293-rare-stuff
+  - tw1-f32-p8641167-l5041714-enough-food
+  - tw1-f32-p9401025-l6991325-enough-food
+  - tw1-f33-p0039298-l921461-enough-food
+  - tw1-f33-p1101765-l7532618-enough-stuff
+  - tw1-f33-p1342696-l7484950-enough-food
+  - tw1-f33-p3552720-l2212458-rare-stuff
+  - tw1-f33-p3562408-l173906-rare-food
+  - tw1-f33-p6303541-l1352805-rare-food
+  - tw1-f33-p6493581-l1319232-enough-food
+  - tw1-f33-p7123986-l5752177-enough-food
+  - tw1-f33-p7727974-l541373-enough-stuff
+  - tw1-f33-p8775253-l2464133-rare-stuff
+  - tw1-f33-p8945809-l1877890-rare-food
+  - tw1-f35-p1788136-l6327096-rare-stuff
+  - tw1-f35-p3319720-l8635960-rare-stuff
+  - tw1-f35-p4789569-l7931960-enough-stuff
+  - tw1-f35-p5107946-l5834864-rare-stuff
+  - tw1-f35-p5871818-l473866-enough-stuff
+  - tw1-f35-p6193251-l9751062-rare-food
+  - tw1-f35-p6210838-l3728383-enough-food
+  - tw1-f35-p6371668-l7368725-enough-stuff
+  - tw1-f35-p8955515-l8263774-enough-stuff
+  - tw1-f35-p9364883-l9905288-enough-stuff
+  - tw1-f35-p9454903-l1183329-rare-stuff
+  - tw1-f36-p1611467-l4680557-enough-stuff
+  - tw1-f36-p2036881-l7219133-enough-stuff
+  - tw1-f36-p2802643-l1314481-enough-food
+  - tw1-f36-p3073409-l6348274-rare-stuff
+  - tw1-f36-p3087852-l6093280-enough-food
+  - tw1-f36-p4424523-l8530796-rare-food
+  - tw1-f36-p5479265-l1545092-enough-stuff
+  - tw1-f36-p6677872-l3161871-enough-stuff
+  - tw1-f36-p8262117-l1245540-rare-stuff
+  - tw1-f36-p9479441-l8881476-enough-stuff
+  - tw1-f37-p0175516-l5585549-enough-food
+  - tw1-f37-p0717570-l8798407-enough-stuff
+  - tw1-f37-p2023254-l1812859-rare-food
+  - tw1-f37-p2821152-l155061-rare-food
+  - tw1-f37-p3339594-l6626973-enough-food
+  - tw1-f37-p4808754-l5122265-enough-food
+  - tw1-f37-p5153143-l9546252-rare-food
+  - tw1-f37-p5240556-l7378348-rare-stuff
+  - tw1-f37-p5286766-l7431614-rare-stuff
+  - tw1-f37-p6491545-l8122429-rare-food
+  - tw1-f37-p6497160-l5796323-rare-food
+  - tw1-f37-p9210509-l7118302-enough-stuff
+  - tw1-f37-p9518099-l3265367-enough-stuff
+  - tw1-f38-p1005081-l2614367-enough-food
+  - tw1-f38-p1206238-l8192464-enough-food
+  - tw1-f38-p1477123-l9782860-enough-stuff
+  - tw1-f38-p1714538-l8290810-enough-stuff
+  - tw1-f38-p2889267-l6455516-enough-stuff
+  - tw1-f38-p4995652-l7703763-enough-food
+  - tw1-f38-p5420412-l5381712-enough-stuff
+  - tw1-f38-p6411298-l4451032-rare-food
+  - tw1-f38-p6586395-l2898849-enough-food
+  - tw1-f38-p6819921-l951763-rare-stuff
+  - tw1-f38-p7163735-l56965-enough-food
+  - tw1-f38-p7498835-l1577458-rare-food
+  - tw1-f38-p8078321-l6187112-rare-food
+  - tw1-f38-p8625552-l3769655-enough-food
+  - tw1-f38-p9092379-l7685021-enough-stuff
+  - tw1-f38-p9113838-l4785640-rare-stuff
+  - tw1-f38-p9641483-l8644464-enough-food
+  - tw1-f38-p9688368-l3420229-enough-food
+  - tw1-f38-p9762043-l347013-enough-food
+  - tw1-f38-p9769361-l452636-rare-food
+  evidence:
+    failed: 409
+    successful: 92
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.3793
 - name: Check Before Acting
   description: Only choose actions that can start now.
   provenance:
+  - tw1-f00-p0801583-l1849356-rare-stuff
+  - tw1-f00-p2522369-l4249771-enough-food
+  - tw1-f00-p3443640-l4498904-rare-food
+  - tw1-f00-p4320419-l5427873-rare-food
+  - tw1-f00-p4790219-l6917020-rare-food
   - tw1-f00-p6963887-l6042371-rare-food
+  - tw1-f00-p7251583-l3789362-rare-food
+  - tw1-f00-p8774868-l5004866-rare-food
+  - tw1-f00-p9593991-l4372951-rare-stuff
+  - tw1-f01-p0483285-l7904961-enough-stuff
+  - tw1-f01-p1328531-l9082256-enough-stuff
   - tw1-f01-p2737959-l4807943-enough-food
   - tw1-f01-p3477300-l9519782-enough-stuff
+  - tw1-f01-p4739471-l9641947-enough-stuff
   - tw1-f01-p6562642-l3191162-rare-stuff
-  - tw1-f02-p4820523-l9160246-enough-food
+  - tw1-f01-p7000960-l1892718-rare-stuff
+  - tw1-f01-p9050220-l2092849-rare-stuff
+  - tw1-f01-p9965152-l7822109-enough-stuff
+  - tw1-f02-p5285386-l8106054-rare-food
   - tw1-f02-p6225654-l2036411-enough-food
+  - tw1-f02-p6292724-l1978742-enough-stuff
+  - tw1-f02-p6316760-l6503658-rare-food
+  - tw1-f03-p0873859-l5228010-enough-food
+  - tw1-f03-p3257493-l7386205-enough-stuff
+  - tw1-f03-p4474876-l1144273-rare-stuff
+  - tw1-f03-p4548974-l6633936-enough-food
+  - tw1-f03-p5329600-l9987753-enough-food
+  - tw1-f03-p5786135-l1585574-enough-food
+  - tw1-f03-p6514045-l1240298-rare-food
+  - tw1-f03-p6755433-l7167243-rare-food
+  - tw1-f03-p7745655-l124997-enough-food
+  - tw1-f03-p9528703-l2729818-enough-food
+  - tw1-f05-p0787864-l5221446-rare-stuff
   - tw1-f05-p2389969-l685840-enough-food
-  - tw1-f05-p9598211-l4894165-enough-food
+  - tw1-f05-p4277359-l9302150-rare-stuff
+  - tw1-f05-p4442901-l5736637-rare-stuff
+  - tw1-f05-p5708794-l5728369-enough-stuff
+  - tw1-f05-p7791951-l9980181-enough-food
+  - tw1-f05-p8269798-l6089394-enough-food
+  - tw1-f05-p8705469-l3360744-rare-stuff
+  - tw1-f05-p8924198-l956582-rare-stuff
+  - tw1-f05-p9033074-l8742784-enough-stuff
+  - tw1-f06-p3283426-l6413739-enough-food
+  - tw1-f06-p5932330-l9995632-rare-food
+  - tw1-f06-p9253657-l8248841-enough-food
+  - tw1-f07-p1409525-l4517967-enough-stuff
+  - tw1-f07-p2209165-l5241835-rare-stuff
+  - tw1-f07-p2611997-l5581329-rare-food
+  - tw1-f07-p4771343-l7556121-enough-food
+  - tw1-f07-p5877231-l7072499-rare-food
+  - tw1-f07-p7450343-l3759523-rare-food
+  - tw1-f07-p7474685-l4022560-enough-food
+  - tw1-f07-p7785486-l9501302-rare-food
   - tw1-f07-p8765798-l3377998-rare-food
+  - tw1-f07-p8887537-l3974865-rare-food
   - tw1-f08-p0499663-l6966168-enough-stuff
   - tw1-f08-p2028334-l6338332-rare-stuff
   - tw1-f08-p2038778-l5808843-enough-food
+  - tw1-f08-p2240653-l1962445-enough-stuff
+  - tw1-f08-p2354782-l1089318-rare-food
+  - tw1-f08-p3608694-l758666-rare-stuff
+  - tw1-f08-p3671618-l6122564-rare-stuff
   - tw1-f08-p5105471-l8384355-rare-food
+  - tw1-f08-p7913835-l9275860-enough-stuff
+  - tw1-f08-p9250528-l4586374-rare-food
+  - tw1-f08-p9780171-l7915937-enough-stuff
+  - tw1-f10-p2544758-l6158515-enough-food
+  - tw1-f10-p5009587-l7907012-rare-stuff
   - tw1-f10-p7827784-l5479020-rare-stuff
+  - tw1-f10-p8412309-l4593202-enough-food
+  - tw1-f11-p0916848-l3616062-enough-food
+  - tw1-f11-p1064135-l1499807-enough-food
+  - tw1-f11-p1146570-l6131803-rare-food
   - tw1-f11-p3561325-l3701796-enough-food
+  - tw1-f11-p5866337-l4628531-enough-food
+  - tw1-f11-p6512549-l5532078-rare-stuff
+  - tw1-f11-p6713353-l6940295-rare-food
+  - tw1-f12-p1214100-l3023095-rare-stuff
+  - tw1-f12-p3742365-l7012720-enough-stuff
+  - tw1-f12-p4915149-l5504572-enough-stuff
   - tw1-f12-p5352416-l845793-enough-food
+  - tw1-f12-p6643260-l3911971-enough-food
+  - tw1-f12-p7571274-l934265-rare-stuff
+  - tw1-f12-p8791684-l1911190-rare-stuff
+  - tw1-f13-p1089124-l5447876-rare-stuff
+  - tw1-f13-p1699596-l7821744-enough-food
+  - tw1-f13-p2298791-l5713597-enough-food
   - tw1-f13-p5164417-l1409958-enough-food
+  - tw1-f13-p6664234-l4997101-rare-food
+  - tw1-f13-p7375578-l8519034-enough-food
   - tw1-f13-p8394817-l476288-enough-food
-  - tw1-f15-p9818550-l2005644-enough-food
+  - tw1-f15-p0820958-l7008112-enough-food
+  - tw1-f15-p1188155-l3750010-rare-food
+  - tw1-f15-p2287563-l6697-rare-stuff
+  - tw1-f15-p4027809-l7378724-enough-stuff
+  - tw1-f15-p4212121-l3746914-rare-food
+  - tw1-f15-p4782558-l8321857-enough-food
+  - tw1-f15-p7066773-l125803-rare-stuff
+  - tw1-f15-p7256918-l232640-enough-stuff
+  - tw1-f15-p7689953-l8575608-enough-food
+  - tw1-f15-p7706957-l5106495-rare-stuff
+  - tw1-f15-p8389632-l10188-enough-food
+  - tw1-f15-p8841696-l1666525-enough-food
+  - tw1-f16-p2181399-l143387-enough-stuff
+  - tw1-f16-p2669246-l9670395-rare-food
+  - tw1-f16-p3357551-l2176961-enough-food
+  - tw1-f16-p5894057-l6652366-enough-food
+  - tw1-f16-p7733979-l8083168-rare-food
   - tw1-f16-p7741549-l1616940-rare-stuff
   - tw1-f16-p9342739-l2167767-enough-food
   - tw1-f17-p0154830-l2435563-rare-stuff
   - tw1-f17-p0315077-l1385508-enough-food
+  - tw1-f17-p0467346-l9055816-rare-food
+  - tw1-f17-p1487435-l5793452-enough-stuff
+  - tw1-f17-p1672593-l2983325-rare-food
+  - tw1-f17-p2790662-l9392841-rare-stuff
+  - tw1-f17-p3513324-l6609147-enough-food
+  - tw1-f17-p4200594-l9984350-rare-food
+  - tw1-f17-p5305502-l6493920-enough-food
+  - tw1-f17-p5463234-l8636416-enough-food
+  - tw1-f18-p0645797-l6238842-rare-stuff
+  - tw1-f18-p0934642-l6709227-rare-stuff
   - tw1-f18-p3172054-l9258249-rare-stuff
+  - tw1-f18-p3704710-l9644543-enough-stuff
+  - tw1-f18-p6162033-l1258748-enough-food
+  - tw1-f18-p6262990-l4013580-rare-stuff
+  - tw1-f18-p6268388-l2040923-rare-food
+  - tw1-f18-p6480683-l1256129-rare-stuff
+  - tw1-f18-p8320948-l1338808-rare-food
+  - tw1-f18-p8603924-l7659874-enough-stuff
+  - tw1-f20-p1172461-l6360671-enough-food
   - tw1-f20-p4834845-l560609-enough-food
+  - tw1-f20-p7162343-l3744808-enough-food
+  - tw1-f20-p7191213-l9247211-rare-stuff
+  - tw1-f20-p8878608-l7376082-enough-food
+  - tw1-f21-p0823746-l3412014-rare-food
+  - tw1-f21-p2530020-l9735147-rare-stuff
+  - tw1-f21-p2881417-l7484366-rare-food
+  - tw1-f21-p3304062-l8182041-enough-stuff
+  - tw1-f21-p3863885-l3943629-enough-stuff
+  - tw1-f21-p4467846-l3345941-rare-food
+  - tw1-f21-p5739703-l8037599-rare-food
   - tw1-f21-p6819908-l7508696-rare-food
+  - tw1-f21-p8713213-l1421701-rare-stuff
+  - tw1-f21-p9596706-l3692087-enough-stuff
+  - tw1-f22-p3035946-l7108576-enough-food
+  - tw1-f22-p3043474-l757550-rare-stuff
+  - tw1-f22-p7371404-l6106155-rare-food
+  - tw1-f22-p8056402-l593237-enough-food
+  - tw1-f23-p1095483-l1202882-rare-stuff
   - tw1-f23-p2759450-l3189029-enough-stuff
   - tw1-f23-p3532766-l7582033-rare-food
-  - tw1-f23-p4360754-l8758310-enough-stuff
   - tw1-f23-p5887534-l5608353-enough-stuff
+  - tw1-f23-p5966826-l8289380-enough-stuff
   - tw1-f23-p8546929-l2639251-enough-food
+  - tw1-f23-p8568006-l5751704-enough-food
+  - tw1-f23-p8864796-l416513-rare-food
+  - tw1-f25-p1550313-l8245707-rare-food
+  - tw1-f25-p3294716-l644641-rare-stuff
+  - tw1-f25-p4175309-l6179284-rare-stuff
   - tw1-f25-p4264182-l696347-rare-food
   - tw1-f25-p6481405-l7774085-rare-food
+  - tw1-f25-p7535425-l9066898-enough-stuff
+  - tw1-f25-p7561817-l7637192-rare-food
+  - tw1-f25-p8238067-l2703245-rare-stuff
+  - tw1-f25-p8827107-l332923-enough-food
+  - tw1-f25-p9707398-l582083-rare-food
   - tw1-f26-p0955848-l5988296-rare-food
   - tw1-f26-p3104465-l8991267-enough-food
+  - tw1-f26-p3607901-l8222231-enough-food
+  - tw1-f26-p6032324-l9976153-rare-food
+  - tw1-f26-p6601424-l3678640-rare-stuff
   - tw1-f26-p7230856-l571455-rare-stuff
+  - tw1-f26-p9389676-l6526397-enough-stuff
   - tw1-f26-p9432426-l7274445-rare-food
   - tw1-f27-p1989022-l7740497-enough-stuff
+  - tw1-f27-p6216986-l301034-enough-stuff
+  - tw1-f27-p6308295-l1847191-enough-food
+  - tw1-f27-p7017617-l1593517-rare-food
+  - tw1-f27-p9612731-l5368318-rare-stuff
+  - tw1-f28-p1984204-l3930901-enough-food
+  - tw1-f28-p3283109-l4497984-enough-stuff
+  - tw1-f28-p6022979-l6144032-enough-food
+  - tw1-f28-p7072644-l8102814-enough-food
+  - tw1-f28-p7481758-l9948353-rare-stuff
   - tw1-f28-p8019739-l3131072-enough-food
+  - tw1-f30-p1833717-l4749206-rare-food
   - tw1-f30-p2974252-l1608571-enough-stuff
+  - tw1-f30-p3382002-l9049990-rare-food
+  - tw1-f30-p3734116-l4772449-rare-stuff
+  - tw1-f30-p3936642-l5868224-rare-food
+  - tw1-f30-p4014671-l9336710-rare-stuff
+  - tw1-f30-p5001799-l9371164-rare-food
   - tw1-f30-p5131623-l4315016-rare-food
+  - tw1-f30-p5294284-l4792003-rare-food
+  - tw1-f30-p6026783-l64003-rare-stuff
+  - tw1-f30-p6226827-l7009297-enough-food
+  - tw1-f30-p6443979-l3153752-rare-food
   - tw1-f30-p7030914-l6318835-rare-food
   - tw1-f30-p7746120-l9622992-rare-food
+  - tw1-f30-p9095042-l807016-enough-stuff
+  - tw1-f30-p9195071-l2985034-enough-food
+  - tw1-f30-p9980144-l1728321-enough-food
+  - tw1-f31-p5531560-l5039077-rare-food
+  - tw1-f31-p7184707-l8734636-rare-stuff
+  - tw1-f31-p7769148-l4026778-enough-food
+  - tw1-f31-p8244575-l3577710-enough-stuff
+  - tw1-f31-p8852955-l6473803-enough-food
   - tw1-f31-p9269071-l7794658-rare-food
+  - tw1-f31-p9560564-l9797623-enough-stuff
+  - tw1-f31-p9584657-l2599976-rare-stuff
+  - tw1-f31-p9728312-l8276789-rare-food
+  - tw1-f32-p0128396-l5071227-rare-food
+  - tw1-f32-p3465634-l9207206-enough-stuff
   - tw1-f32-p4006639-l6539351-enough-stuff
+  - tw1-f32-p4878949-l3182868-rare-stuff
   - tw1-f32-p6439929-l923886-rare-food
-  - tw1-f33-p2540589-l9172973-enough-food
+  - tw1-f32-p6675107-l4090044-rare-food
+  - tw1-f32-p9401025-l6991325-enough-food
+  - tw1-f33-p3552720-l2212458-rare-stuff
+  - tw1-f33-p3562408-l173906-rare-food
+  - tw1-f33-p6303541-l1352805-rare-food
+  - tw1-f33-p7611604-l5579955-enough-food
+  - tw1-f35-p3526326-l478578-enough-stuff
+  - tw1-f35-p4789569-l7931960-enough-stuff
+  - tw1-f35-p5592850-l1898982-rare-food
+  - tw1-f35-p5871818-l473866-enough-stuff
+  - tw1-f35-p7304101-l9042263-enough-stuff
+  - tw1-f36-p1481606-l1015937-rare-stuff
+  - tw1-f36-p8262117-l1245540-rare-stuff
+  - tw1-f36-p8966486-l9173931-enough-food
+  - tw1-f37-p1471767-l6981379-enough-food
   - tw1-f37-p1629657-l9081164-rare-food
+  - tw1-f37-p2168152-l3873556-rare-stuff
+  - tw1-f37-p2936378-l6337382-rare-food
+  - tw1-f37-p3339594-l6626973-enough-food
+  - tw1-f37-p4637989-l2049916-enough-stuff
+  - tw1-f37-p4808754-l5122265-enough-food
   - tw1-f37-p5240556-l7378348-rare-stuff
+  - tw1-f37-p6497160-l5796323-rare-food
+  - tw1-f37-p6835634-l7655749-rare-stuff
+  - tw1-f37-p6964881-l8478749-rare-food
   - tw1-f37-p7558659-l4939902-rare-food
+  - tw1-f38-p1005081-l2614367-enough-food
+  - tw1-f38-p5011733-l6633883-enough-stuff
+  - tw1-f38-p6819921-l951763-rare-stuff
+  - tw1-f38-p7498835-l1577458-rare-food
   - tw1-f38-p8625552-l3769655-enough-food
   evidence:
-    failed: 51
-    successful: 15
-    failed_episodes: 243
-    successful_episodes: 141
-    lift: 1.8969
-- name: Go Where the Work Is
-  description: Do not walk into rooms you have fully seen when they hold nothing to fetch.
+    failed: 248
+    successful: 58
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.3204
+- name: Deliver Before Time Runs Out
+  description: Head for the bed while there is still time to deliver.
   provenance:
-  - tw1-f01-p1888922-l5298983-rare-stuff
-  - tw1-f01-p2737959-l4807943-enough-food
-  - tw1-f01-p3477300-l9519782-enough-stuff
-  - tw1-f03-p0507959-l1795181-rare-stuff
-  - tw1-f05-p9598211-l4894165-enough-food
-  - tw1-f06-p2921163-l8826392-enough-stuff
-  - tw1-f06-p3757624-l3520491-rare-stuff
-  - tw1-f07-p0652838-l5545100-enough-food
-  - tw1-f07-p8091561-l6098756-enough-food
-  - tw1-f07-p9893939-l5103794-rare-stuff
-  - tw1-f08-p0038204-l892860-enough-food
-  - tw1-f08-p8675905-l912534-rare-stuff
-  - tw1-f10-p4606397-l5297060-rare-food
-  - tw1-f10-p5396844-l6578381-rare-food
-  - tw1-f11-p3561325-l3701796-enough-food
-  - tw1-f13-p4705051-l4909166-rare-food
-  - tw1-f13-p5164417-l1409958-enough-food
-  - tw1-f13-p8394817-l476288-enough-food
-  - tw1-f15-p9315979-l2398223-enough-stuff
-  - tw1-f15-p9818550-l2005644-enough-food
-  - tw1-f16-p7741549-l1616940-rare-stuff
-  - tw1-f16-p9342739-l2167767-enough-food
-  - tw1-f17-p8090708-l1769713-enough-stuff
-  - tw1-f18-p4075069-l7818626-enough-stuff
-  - tw1-f18-p9430958-l8338990-enough-food
-  - tw1-f20-p1352227-l6796414-enough-stuff
-  - tw1-f20-p3077578-l2076117-rare-food
-  - tw1-f20-p4969422-l7247718-enough-stuff
-  - tw1-f20-p7249679-l3688999-enough-stuff
-  - tw1-f21-p0847599-l4955145-rare-stuff
+  - tw1-f03-p9395575-l4866769-rare-stuff
+  - tw1-f07-p0814476-l945799-enough-stuff
+  - tw1-f08-p3671618-l6122564-rare-stuff
+  - tw1-f11-p7604628-l4284638-enough-food
+  - tw1-f12-p8791684-l1911190-rare-stuff
+  - tw1-f16-p0745532-l1772419-enough-stuff
+  - tw1-f17-p0154830-l2435563-rare-stuff
+  - tw1-f17-p4200594-l9984350-rare-food
   - tw1-f21-p1436429-l965389-rare-stuff
   - tw1-f21-p2029748-l2088087-enough-food
-  - tw1-f23-p0393760-l7518485-rare-stuff
-  - tw1-f23-p1064432-l5521108-enough-stuff
-  - tw1-f23-p2759450-l3189029-enough-stuff
-  - tw1-f23-p2923439-l1869992-enough-stuff
-  - tw1-f25-p6481405-l7774085-rare-food
-  - tw1-f26-p0901079-l6475805-rare-stuff
-  - tw1-f26-p2410820-l5301741-enough-stuff
-  - tw1-f26-p4333393-l3682474-rare-food
-  - tw1-f30-p6980563-l1686832-enough-food
-  - tw1-f31-p0178369-l8348990-enough-stuff
-  - tw1-f31-p9953858-l6012876-rare-food
-  - tw1-f32-p4006639-l6539351-enough-stuff
-  - tw1-f32-p5192134-l5602724-enough-stuff
-  - tw1-f36-p6677872-l3161871-enough-stuff
-  - tw1-f36-p7630354-l4709827-enough-food
-  - tw1-f37-p5240556-l7378348-rare-stuff
-  - tw1-f37-p6491545-l8122429-rare-food
-  - tw1-f37-p7558659-l4939902-rare-food
-  - tw1-f38-p2602348-l5988904-enough-stuff
+  - tw1-f23-p4360754-l8758310-enough-stuff
+  - tw1-f26-p6601424-l3678640-rare-stuff
+  - tw1-f31-p4599879-l6781182-rare-stuff
+  - tw1-f33-p0841233-l4031749-rare-stuff
+  - tw1-f38-p0351211-l793059-enough-stuff
   evidence:
-    failed: 51
-    successful: 20
-    failed_episodes: 243
-    successful_episodes: 141
-    lift: 1.4453
-- name: Remember Explored Rooms
-  description: Do not explore a room you have already explored.
+    failed: 15
+    successful: 3
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.2515
+- name: Leave Explored Rooms
+  description: Do not explore a room you have fully seen; go to another room.
   provenance:
   - tw1-f00-p0864388-l8482492-rare-stuff
+  - tw1-f00-p2282816-l1868476-rare-stuff
+  - tw1-f00-p2465567-l545023-enough-food
+  - tw1-f00-p3443640-l4498904-rare-food
   - tw1-f00-p4054036-l2508812-enough-stuff
+  - tw1-f00-p4320419-l5427873-rare-food
   - tw1-f00-p4625778-l6694329-enough-stuff
+  - tw1-f00-p7251583-l3789362-rare-food
   - tw1-f00-p9059490-l6222157-enough-stuff
+  - tw1-f00-p9593991-l4372951-rare-stuff
+  - tw1-f01-p0483285-l7904961-enough-stuff
+  - tw1-f01-p1328531-l9082256-enough-stuff
+  - tw1-f01-p1624732-l1369177-enough-stuff
   - tw1-f01-p3477300-l9519782-enough-stuff
+  - tw1-f01-p4011054-l3314397-rare-food
+  - tw1-f01-p4739471-l9641947-enough-stuff
+  - tw1-f01-p5562604-l8452609-rare-food
   - tw1-f01-p5914516-l8072556-rare-stuff
+  - tw1-f01-p6946997-l9889494-rare-food
+  - tw1-f02-p2739964-l9866728-enough-stuff
   - tw1-f02-p4820523-l9160246-enough-food
+  - tw1-f02-p5746379-l4695860-enough-stuff
   - tw1-f02-p5836023-l6016102-enough-stuff
+  - tw1-f02-p6049797-l5167675-enough-food
+  - tw1-f02-p6542768-l497802-rare-stuff
   - tw1-f02-p9363121-l248140-rare-food
   - tw1-f02-p9828832-l4840916-rare-food
+  - tw1-f03-p0586114-l4598974-enough-stuff
   - tw1-f03-p1110698-l1733497-enough-stuff
+  - tw1-f03-p2023064-l7388239-enough-stuff
   - tw1-f03-p2302246-l1500239-enough-food
+  - tw1-f03-p4237136-l3673032-enough-food
+  - tw1-f03-p4849606-l3769349-enough-food
+  - tw1-f03-p5329600-l9987753-enough-food
+  - tw1-f03-p8136099-l63858-rare-stuff
+  - tw1-f03-p8734081-l7348333-rare-stuff
+  - tw1-f03-p9347920-l8648706-rare-food
+  - tw1-f03-p9395575-l4866769-rare-stuff
+  - tw1-f05-p0643780-l3095545-rare-food
   - tw1-f05-p2389969-l685840-enough-food
+  - tw1-f05-p4442901-l5736637-rare-stuff
+  - tw1-f05-p5593304-l39811-enough-stuff
+  - tw1-f05-p7645580-l4645506-enough-stuff
+  - tw1-f05-p7791951-l9980181-enough-food
+  - tw1-f05-p8615223-l5149430-rare-food
   - tw1-f05-p8673387-l8524579-rare-stuff
+  - tw1-f05-p8705469-l3360744-rare-stuff
   - tw1-f06-p0491537-l2345587-enough-food
+  - tw1-f06-p0731810-l8897772-rare-stuff
+  - tw1-f06-p1268633-l735201-rare-food
+  - tw1-f06-p1994953-l2564618-rare-food
   - tw1-f06-p5161984-l6900035-rare-food
+  - tw1-f06-p5164006-l15433-enough-stuff
+  - tw1-f06-p5691512-l3158662-rare-stuff
   - tw1-f06-p5735077-l9673929-rare-food
+  - tw1-f06-p5932330-l9995632-rare-food
   - tw1-f06-p6089583-l305440-rare-food
   - tw1-f06-p8539350-l9372366-rare-food
+  - tw1-f06-p8948328-l9482425-enough-stuff
+  - tw1-f06-p9226651-l7541211-rare-food
+  - tw1-f06-p9253657-l8248841-enough-food
+  - tw1-f06-p9429149-l1788867-enough-food
   - tw1-f07-p0652838-l5545100-enough-food
   - tw1-f07-p0727829-l3986234-rare-food
+  - tw1-f07-p1409525-l4517967-enough-stuff
   - tw1-f07-p2020567-l6878748-enough-stuff
+  - tw1-f07-p2209165-l5241835-rare-stuff
+  - tw1-f07-p2611997-l5581329-rare-food
+  - tw1-f07-p2690685-l9550932-enough-stuff
+  - tw1-f07-p4438358-l9668221-enough-stuff
+  - tw1-f07-p4771343-l7556121-enough-food
+  - tw1-f07-p4965438-l6549138-enough-stuff
+  - tw1-f07-p5974854-l2951294-rare-food
   - tw1-f07-p6422145-l8467461-rare-food
   - tw1-f07-p7424120-l8595369-rare-stuff
+  - tw1-f07-p7474685-l4022560-enough-food
+  - tw1-f07-p8611312-l9061507-rare-food
+  - tw1-f07-p8887537-l3974865-rare-food
+  - tw1-f08-p0058898-l1749645-enough-food
   - tw1-f08-p0499663-l6966168-enough-stuff
-  - tw1-f08-p2028334-l6338332-rare-stuff
+  - tw1-f08-p0689081-l9511072-enough-food
+  - tw1-f08-p2354782-l1089318-rare-food
+  - tw1-f08-p4611064-l7101626-rare-stuff
+  - tw1-f08-p7595364-l893674-enough-stuff
+  - tw1-f08-p7913835-l9275860-enough-stuff
+  - tw1-f08-p7938764-l405147-rare-stuff
+  - tw1-f08-p8649707-l4111054-enough-stuff
   - tw1-f10-p0610946-l4722378-enough-stuff
+  - tw1-f10-p1815889-l6862985-enough-food
+  - tw1-f10-p1976021-l6179177-enough-stuff
   - tw1-f10-p5160047-l921453-rare-stuff
+  - tw1-f10-p6361024-l8623404-enough-stuff
+  - tw1-f10-p7825818-l4720534-enough-food
   - tw1-f10-p7827784-l5479020-rare-stuff
+  - tw1-f10-p8336187-l7810498-rare-stuff
+  - tw1-f10-p9400894-l9434709-enough-stuff
+  - tw1-f10-p9555249-l3678094-enough-stuff
+  - tw1-f10-p9591942-l4525845-enough-stuff
+  - tw1-f11-p0073833-l9768729-rare-food
+  - tw1-f11-p0341267-l369555-enough-stuff
+  - tw1-f11-p1146570-l6131803-rare-food
+  - tw1-f11-p2363776-l1557225-enough-food
+  - tw1-f11-p4166814-l6507198-rare-stuff
+  - tw1-f11-p5866337-l4628531-enough-food
+  - tw1-f11-p6607736-l4529203-rare-stuff
+  - tw1-f11-p7604628-l4284638-enough-food
+  - tw1-f12-p0259050-l5528018-rare-food
+  - tw1-f12-p1214100-l3023095-rare-stuff
+  - tw1-f12-p2278094-l7032884-rare-stuff
+  - tw1-f12-p3742365-l7012720-enough-stuff
   - tw1-f12-p4255480-l8873078-enough-stuff
+  - tw1-f12-p4915149-l5504572-enough-stuff
+  - tw1-f12-p7571274-l934265-rare-stuff
+  - tw1-f12-p9401347-l9817682-rare-stuff
   - tw1-f13-p0114409-l2071487-rare-food
+  - tw1-f13-p1089124-l5447876-rare-stuff
+  - tw1-f13-p1212566-l3635484-enough-stuff
+  - tw1-f13-p1699596-l7821744-enough-food
+  - tw1-f13-p3228102-l8916141-rare-stuff
+  - tw1-f13-p4045322-l7797119-rare-food
+  - tw1-f13-p4258376-l9300187-rare-food
   - tw1-f13-p5164417-l1409958-enough-food
+  - tw1-f13-p5250535-l1540486-enough-stuff
   - tw1-f13-p5539923-l3317816-rare-stuff
+  - tw1-f13-p6052197-l359887-enough-food
+  - tw1-f13-p6664234-l4997101-rare-food
+  - tw1-f13-p7314789-l7732709-rare-stuff
+  - tw1-f15-p0845104-l5835724-enough-stuff
+  - tw1-f15-p1134843-l7763003-rare-stuff
+  - tw1-f15-p1188155-l3750010-rare-food
   - tw1-f15-p2234904-l9706100-enough-stuff
+  - tw1-f15-p2913979-l6914138-enough-stuff
+  - tw1-f15-p4027809-l7378724-enough-stuff
+  - tw1-f15-p4212121-l3746914-rare-food
+  - tw1-f15-p4618647-l4211305-rare-stuff
   - tw1-f15-p5200926-l3678807-enough-stuff
+  - tw1-f15-p6006630-l3526354-enough-food
+  - tw1-f15-p7066773-l125803-rare-stuff
+  - tw1-f15-p7350730-l8209-rare-stuff
+  - tw1-f15-p7353316-l3566685-enough-stuff
+  - tw1-f15-p7689953-l8575608-enough-food
+  - tw1-f15-p8939842-l6540275-enough-stuff
+  - tw1-f15-p9109341-l4274263-rare-food
   - tw1-f15-p9315979-l2398223-enough-stuff
+  - tw1-f16-p0745532-l1772419-enough-stuff
   - tw1-f16-p1048940-l796734-enough-stuff
+  - tw1-f16-p1181212-l3925287-enough-food
+  - tw1-f16-p2023741-l2612649-enough-stuff
+  - tw1-f16-p2181399-l143387-enough-stuff
+  - tw1-f16-p3813346-l6069780-rare-food
+  - tw1-f16-p6196707-l9833651-rare-food
+  - tw1-f16-p7733979-l8083168-rare-food
   - tw1-f16-p7741549-l1616940-rare-stuff
   - tw1-f16-p9342739-l2167767-enough-food
-  - tw1-f17-p0154830-l2435563-rare-stuff
+  - tw1-f17-p0235742-l6402604-enough-stuff
+  - tw1-f17-p1487435-l5793452-enough-stuff
   - tw1-f17-p2641248-l7104697-enough-food
+  - tw1-f17-p2657192-l3096497-enough-stuff
+  - tw1-f17-p3513324-l6609147-enough-food
+  - tw1-f17-p3647704-l6157231-rare-stuff
   - tw1-f17-p3956309-l8537161-rare-food
+  - tw1-f17-p4913936-l9377974-rare-food
+  - tw1-f17-p5305502-l6493920-enough-food
+  - tw1-f17-p8201685-l5811506-enough-stuff
+  - tw1-f17-p9850649-l7155457-rare-food
+  - tw1-f18-p0934642-l6709227-rare-stuff
+  - tw1-f18-p2800792-l3617445-enough-stuff
   - tw1-f18-p3172054-l9258249-rare-stuff
+  - tw1-f18-p4020641-l1998492-rare-food
+  - tw1-f18-p4963672-l9062500-enough-stuff
   - tw1-f18-p5185262-l4872793-rare-stuff
+  - tw1-f18-p5323069-l2112284-rare-stuff
+  - tw1-f18-p5863663-l2805514-enough-food
+  - tw1-f18-p6303318-l6439556-enough-stuff
   - tw1-f18-p6895250-l2385453-rare-stuff
+  - tw1-f18-p7185480-l531186-rare-stuff
+  - tw1-f18-p7352570-l9091069-rare-food
+  - tw1-f18-p8294243-l7401592-rare-stuff
+  - tw1-f18-p8330049-l4530180-rare-food
+  - tw1-f18-p8603924-l7659874-enough-stuff
   - tw1-f18-p9430958-l8338990-enough-food
   - tw1-f20-p2064878-l7550837-rare-food
+  - tw1-f20-p2344116-l3876832-rare-stuff
+  - tw1-f20-p3317584-l2366988-enough-food
   - tw1-f20-p4834845-l560609-enough-food
   - tw1-f20-p4860436-l6506150-rare-food
-  - tw1-f20-p5292562-l2057692-enough-food
+  - tw1-f20-p6004444-l6418089-rare-stuff
+  - tw1-f20-p8878608-l7376082-enough-food
+  - tw1-f21-p0013540-l3149309-enough-food
+  - tw1-f21-p0823746-l3412014-rare-food
   - tw1-f21-p0847599-l4955145-rare-stuff
+  - tw1-f21-p1562863-l4894272-enough-food
+  - tw1-f21-p3304062-l8182041-enough-stuff
+  - tw1-f21-p5739703-l8037599-rare-food
+  - tw1-f21-p5978508-l5097047-enough-stuff
+  - tw1-f21-p6201822-l4662242-enough-stuff
   - tw1-f21-p6819908-l7508696-rare-food
+  - tw1-f21-p6881538-l7790968-enough-food
+  - tw1-f21-p8343540-l3301021-enough-food
+  - tw1-f21-p8908386-l5315701-rare-stuff
+  - tw1-f21-p8911060-l4673199-rare-stuff
   - tw1-f21-p9242389-l1631313-enough-food
+  - tw1-f21-p9350097-l1993240-rare-stuff
+  - tw1-f21-p9596706-l3692087-enough-stuff
+  - tw1-f22-p2891307-l5835461-enough-stuff
+  - tw1-f22-p3035946-l7108576-enough-food
+  - tw1-f22-p3043474-l757550-rare-stuff
+  - tw1-f22-p3708017-l2444584-rare-stuff
+  - tw1-f22-p4668037-l5227929-rare-stuff
+  - tw1-f22-p5835317-l7507336-rare-stuff
+  - tw1-f22-p6347080-l7906566-enough-stuff
+  - tw1-f22-p7029371-l6975958-enough-food
+  - tw1-f22-p7371404-l6106155-rare-food
+  - tw1-f22-p9494323-l4487897-enough-stuff
+  - tw1-f23-p0189685-l2347035-enough-stuff
+  - tw1-f23-p0746092-l7382927-enough-stuff
+  - tw1-f23-p1371840-l7037594-enough-stuff
+  - tw1-f23-p1535316-l1626990-rare-food
+  - tw1-f23-p2759450-l3189029-enough-stuff
+  - tw1-f23-p3171653-l5494463-enough-food
   - tw1-f23-p4360754-l8758310-enough-stuff
+  - tw1-f23-p4414249-l6705121-enough-food
   - tw1-f23-p7820107-l5924599-enough-food
+  - tw1-f23-p8013784-l8623894-enough-food
+  - tw1-f23-p8243196-l6802779-rare-food
   - tw1-f23-p8546929-l2639251-enough-food
+  - tw1-f23-p8568006-l5751704-enough-food
+  - tw1-f23-p8864796-l416513-rare-food
+  - tw1-f23-p9692465-l7730618-rare-food
+  - tw1-f23-p9870064-l502695-enough-stuff
+  - tw1-f25-p0426895-l7181335-rare-stuff
+  - tw1-f25-p0648107-l5954232-rare-stuff
+  - tw1-f25-p2981865-l585875-enough-stuff
+  - tw1-f25-p4175309-l6179284-rare-stuff
   - tw1-f25-p4264182-l696347-rare-food
   - tw1-f25-p7990568-l9790999-rare-food
+  - tw1-f25-p8827107-l332923-enough-food
+  - tw1-f25-p8971270-l4100624-enough-food
+  - tw1-f25-p9234038-l1197772-enough-stuff
+  - tw1-f26-p0334145-l3631105-rare-stuff
+  - tw1-f26-p0828741-l6413978-enough-food
   - tw1-f26-p1005640-l2226208-rare-stuff
+  - tw1-f26-p1181998-l147646-enough-food
+  - tw1-f26-p3069226-l2288369-rare-food
+  - tw1-f26-p3607901-l8222231-enough-food
   - tw1-f26-p4333393-l3682474-rare-food
+  - tw1-f26-p6287958-l9267310-enough-stuff
+  - tw1-f26-p6601424-l3678640-rare-stuff
   - tw1-f26-p7490434-l2914136-rare-food
+  - tw1-f26-p8117606-l2214338-enough-food
+  - tw1-f26-p9389676-l6526397-enough-stuff
+  - tw1-f26-p9401766-l760463-enough-food
   - tw1-f26-p9432426-l7274445-rare-food
+  - tw1-f26-p9514035-l749433-rare-food
+  - tw1-f27-p1058161-l3851155-rare-food
+  - tw1-f27-p1809516-l807110-enough-stuff
+  - tw1-f27-p1819431-l544446-enough-food
   - tw1-f27-p1989022-l7740497-enough-stuff
+  - tw1-f27-p2495918-l1265378-rare-stuff
+  - tw1-f27-p4910307-l8181364-enough-stuff
+  - tw1-f27-p5901834-l173746-enough-stuff
+  - tw1-f27-p6032449-l3260289-rare-stuff
+  - tw1-f27-p6308295-l1847191-enough-food
+  - tw1-f27-p6961512-l9228383-enough-stuff
+  - tw1-f27-p7017617-l1593517-rare-food
+  - tw1-f27-p7796429-l8074299-rare-stuff
+  - tw1-f27-p8329096-l4797657-enough-stuff
+  - tw1-f27-p9099251-l9604001-enough-stuff
+  - tw1-f28-p1628448-l6338930-rare-food
+  - tw1-f28-p3140505-l7566870-enough-stuff
+  - tw1-f28-p3283109-l4497984-enough-stuff
+  - tw1-f28-p3695567-l2071010-enough-food
+  - tw1-f28-p3808133-l7409106-rare-food
+  - tw1-f28-p5506989-l9587048-rare-food
+  - tw1-f28-p6022979-l6144032-enough-food
+  - tw1-f28-p7072644-l8102814-enough-food
+  - tw1-f28-p9858984-l4061451-rare-food
+  - tw1-f30-p1293943-l4278727-rare-food
+  - tw1-f30-p2974252-l1608571-enough-stuff
+  - tw1-f30-p3382002-l9049990-rare-food
+  - tw1-f30-p4381450-l1516680-rare-food
   - tw1-f30-p4661214-l8941680-enough-stuff
   - tw1-f30-p5131623-l4315016-rare-food
+  - tw1-f30-p6026783-l64003-rare-stuff
   - tw1-f30-p6137609-l6465319-rare-stuff
+  - tw1-f30-p6226827-l7009297-enough-food
+  - tw1-f30-p6233966-l1852594-enough-food
+  - tw1-f30-p6443979-l3153752-rare-food
   - tw1-f30-p7030914-l6318835-rare-food
   - tw1-f30-p7225607-l8865334-enough-stuff
+  - tw1-f30-p8122757-l9464193-rare-stuff
+  - tw1-f30-p9095042-l807016-enough-stuff
+  - tw1-f30-p9195071-l2985034-enough-food
+  - tw1-f30-p9827457-l9431160-rare-food
+  - tw1-f31-p1257176-l6693583-rare-stuff
+  - tw1-f31-p1912565-l5965086-rare-stuff
+  - tw1-f31-p2224254-l8624193-enough-food
   - tw1-f31-p4599879-l6781182-rare-stuff
+  - tw1-f31-p7686429-l8707565-rare-stuff
+  - tw1-f31-p9728312-l8276789-rare-food
+  - tw1-f32-p3465634-l9207206-enough-stuff
+  - tw1-f32-p3942894-l3995798-enough-stuff
   - tw1-f32-p4006639-l6539351-enough-stuff
+  - tw1-f32-p6675107-l4090044-rare-food
+  - tw1-f32-p9417155-l9230217-enough-stuff
   - tw1-f32-p9942687-l2136274-rare-food
+  - tw1-f33-p0841233-l4031749-rare-stuff
+  - tw1-f33-p1342696-l7484950-enough-food
+  - tw1-f33-p1507461-l4768612-enough-stuff
+  - tw1-f33-p8975547-l8986157-rare-stuff
+  - tw1-f35-p0155160-l4765876-enough-food
+  - tw1-f35-p3016580-l7760125-enough-stuff
+  - tw1-f35-p3155559-l5859768-enough-food
+  - tw1-f35-p3575089-l3597233-enough-food
+  - tw1-f35-p5478326-l1663186-rare-stuff
+  - tw1-f35-p5871818-l473866-enough-stuff
+  - tw1-f35-p7304101-l9042263-enough-stuff
+  - tw1-f35-p7847542-l9778709-enough-stuff
+  - tw1-f35-p9343311-l9089281-enough-stuff
+  - tw1-f35-p9454903-l1183329-rare-stuff
+  - tw1-f36-p0169284-l8103085-rare-stuff
+  - tw1-f36-p1481606-l1015937-rare-stuff
+  - tw1-f36-p1625210-l4713845-rare-food
   - tw1-f36-p3144317-l6267167-rare-stuff
   - tw1-f36-p7630354-l4709827-enough-food
+  - tw1-f36-p8262117-l1245540-rare-stuff
+  - tw1-f36-p8966486-l9173931-enough-food
+  - tw1-f36-p9479441-l8881476-enough-stuff
+  - tw1-f36-p9792674-l8665803-enough-food
+  - tw1-f37-p1810760-l194829-rare-food
+  - tw1-f37-p2495734-l1755581-enough-stuff
+  - tw1-f37-p3339594-l6626973-enough-food
+  - tw1-f37-p4759871-l7306188-enough-stuff
+  - tw1-f37-p4847932-l7318746-enough-food
   - tw1-f37-p5240556-l7378348-rare-stuff
+  - tw1-f37-p5953814-l1232454-rare-stuff
+  - tw1-f37-p6358188-l668879-rare-stuff
+  - tw1-f37-p6835634-l7655749-rare-stuff
+  - tw1-f37-p6964881-l8478749-rare-food
   - tw1-f37-p7558659-l4939902-rare-food
+  - tw1-f38-p0351211-l793059-enough-stuff
+  - tw1-f38-p0554572-l9552817-rare-stuff
+  - tw1-f38-p1054969-l25950-rare-food
+  - tw1-f38-p1090876-l1211193-rare-stuff
+  - tw1-f38-p1206238-l8192464-enough-food
+  - tw1-f38-p1477123-l9782860-enough-stuff
+  - tw1-f38-p6752696-l7183661-enough-stuff
+  - tw1-f38-p7315346-l2984274-rare-stuff
+  - tw1-f38-p9467373-l657430-rare-food
+  - tw1-f38-p9769361-l452636-rare-food
+  - tw1-f38-p9908532-l5347390-enough-food
   evidence:
-    failed: 75
-    successful: 34
-    failed_episodes: 243
-    successful_episodes: 141
-    lift: 1.2674
+    failed: 351
+    successful: 89
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.2237
+- name: Explore Unfinished Rooms
+  description: Explore the room you are in until you have seen all of it.
+  provenance:
+  - tw1-f00-p0864388-l8482492-rare-stuff
+  - tw1-f00-p2282816-l1868476-rare-stuff
+  - tw1-f00-p2465567-l545023-enough-food
+  - tw1-f00-p3443640-l4498904-rare-food
+  - tw1-f00-p4054036-l2508812-enough-stuff
+  - tw1-f00-p4320419-l5427873-rare-food
+  - tw1-f00-p4625778-l6694329-enough-stuff
+  - tw1-f00-p7251583-l3789362-rare-food
+  - tw1-f00-p9059490-l6222157-enough-stuff
+  - tw1-f00-p9593991-l4372951-rare-stuff
+  - tw1-f01-p0483285-l7904961-enough-stuff
+  - tw1-f01-p1328531-l9082256-enough-stuff
+  - tw1-f01-p1624732-l1369177-enough-stuff
+  - tw1-f01-p3477300-l9519782-enough-stuff
+  - tw1-f01-p4011054-l3314397-rare-food
+  - tw1-f01-p4739471-l9641947-enough-stuff
+  - tw1-f01-p5562604-l8452609-rare-food
+  - tw1-f01-p5914516-l8072556-rare-stuff
+  - tw1-f01-p6946997-l9889494-rare-food
+  - tw1-f02-p2739964-l9866728-enough-stuff
+  - tw1-f02-p4820523-l9160246-enough-food
+  - tw1-f02-p5746379-l4695860-enough-stuff
+  - tw1-f02-p5836023-l6016102-enough-stuff
+  - tw1-f02-p6049797-l5167675-enough-food
+  - tw1-f02-p6542768-l497802-rare-stuff
+  - tw1-f02-p9363121-l248140-rare-food
+  - tw1-f02-p9828832-l4840916-rare-food
+  - tw1-f03-p0586114-l4598974-enough-stuff
+  - tw1-f03-p1110698-l1733497-enough-stuff
+  - tw1-f03-p2023064-l7388239-enough-stuff
+  - tw1-f03-p2302246-l1500239-enough-food
+  - tw1-f03-p4237136-l3673032-enough-food
+  - tw1-f03-p4849606-l3769349-enough-food
+  - tw1-f03-p5329600-l9987753-enough-food
+  - tw1-f03-p8136099-l63858-rare-stuff
+  - tw1-f03-p8734081-l7348333-rare-stuff
+  - tw1-f03-p9347920-l8648706-rare-food
+  - tw1-f03-p9395575-l4866769-rare-stuff
+  - tw1-f05-p0643780-l3095545-rare-food
+  - tw1-f05-p2389969-l685840-enough-food
+  - tw1-f05-p4442901-l5736637-rare-stuff
+  - tw1-f05-p5593304-l39811-enough-stuff
+  - tw1-f05-p7645580-l4645506-enough-stuff
+  - tw1-f05-p7791951-l9980181-enough-food
+  - tw1-f05-p8615223-l5149430-rare-food
+  - tw1-f05-p8673387-l8524579-rare-stuff
+  - tw1-f05-p8705469-l3360744-rare-stuff
+  - tw1-f06-p0491537-l2345587-enough-food
+  - tw1-f06-p0731810-l8897772-rare-stuff
+  - tw1-f06-p1268633-l735201-rare-food
+  - tw1-f06-p1994953-l2564618-rare-food
+  - tw1-f06-p5161984-l6900035-rare-food
+  - tw1-f06-p5164006-l15433-enough-stuff
+  - tw1-f06-p5691512-l3158662-rare-stuff
+  - tw1-f06-p5735077-l9673929-rare-food
+  - tw1-f06-p5932330-l9995632-rare-food
+  - tw1-f06-p6089583-l305440-rare-food
+  - tw1-f06-p8539350-l9372366-rare-food
+  - tw1-f06-p8948328-l9482425-enough-stuff
+  - tw1-f06-p9226651-l7541211-rare-food
+  - tw1-f06-p9253657-l8248841-enough-food
+  - tw1-f06-p9429149-l1788867-enough-food
+  - tw1-f07-p0652838-l5545100-enough-food
+  - tw1-f07-p0727829-l3986234-rare-food
+  - tw1-f07-p1409525-l4517967-enough-stuff
+  - tw1-f07-p2020567-l6878748-enough-stuff
+  - tw1-f07-p2209165-l5241835-rare-stuff
+  - tw1-f07-p2611997-l5581329-rare-food
+  - tw1-f07-p2690685-l9550932-enough-stuff
+  - tw1-f07-p4438358-l9668221-enough-stuff
+  - tw1-f07-p4771343-l7556121-enough-food
+  - tw1-f07-p4965438-l6549138-enough-stuff
+  - tw1-f07-p5974854-l2951294-rare-food
+  - tw1-f07-p6422145-l8467461-rare-food
+  - tw1-f07-p7424120-l8595369-rare-stuff
+  - tw1-f07-p7474685-l4022560-enough-food
+  - tw1-f07-p8611312-l9061507-rare-food
+  - tw1-f07-p8887537-l3974865-rare-food
+  - tw1-f08-p0058898-l1749645-enough-food
+  - tw1-f08-p0499663-l6966168-enough-stuff
+  - tw1-f08-p0689081-l9511072-enough-food
+  - tw1-f08-p2354782-l1089318-rare-food
+  - tw1-f08-p4611064-l7101626-rare-stuff
+  - tw1-f08-p7595364-l893674-enough-stuff
+  - tw1-f08-p7913835-l9275860-enough-stuff
+  - tw1-f08-p7938764-l405147-rare-stuff
+  - tw1-f08-p8649707-l4111054-enough-stuff
+  - tw1-f10-p0610946-l4722378-enough-stuff
+  - tw1-f10-p1815889-l6862985-enough-food
+  - tw1-f10-p1976021-l6179177-enough-stuff
+  - tw1-f10-p5160047-l921453-rare-stuff
+  - tw1-f10-p6361024-l8623404-enough-stuff
+  - tw1-f10-p7825818-l4720534-enough-food
+  - tw1-f10-p7827784-l5479020-rare-stuff
+  - tw1-f10-p8336187-l7810498-rare-stuff
+  - tw1-f10-p9400894-l9434709-enough-stuff
+  - tw1-f10-p9555249-l3678094-enough-stuff
+  - tw1-f10-p9591942-l4525845-enough-stuff
+  - tw1-f11-p0073833-l9768729-rare-food
+  - tw1-f11-p0341267-l369555-enough-stuff
+  - tw1-f11-p1146570-l6131803-rare-food
+  - tw1-f11-p2363776-l1557225-enough-food
+  - tw1-f11-p4166814-l6507198-rare-stuff
+  - tw1-f11-p5866337-l4628531-enough-food
+  - tw1-f11-p6607736-l4529203-rare-stuff
+  - tw1-f11-p7604628-l4284638-enough-food
+  - tw1-f12-p0259050-l5528018-rare-food
+  - tw1-f12-p1214100-l3023095-rare-stuff
+  - tw1-f12-p2278094-l7032884-rare-stuff
+  - tw1-f12-p3742365-l7012720-enough-stuff
+  - tw1-f12-p4255480-l8873078-enough-stuff
+  - tw1-f12-p4915149-l5504572-enough-stuff
+  - tw1-f12-p7571274-l934265-rare-stuff
+  - tw1-f12-p9401347-l9817682-rare-stuff
+  - tw1-f13-p0114409-l2071487-rare-food
+  - tw1-f13-p1089124-l5447876-rare-stuff
+  - tw1-f13-p1212566-l3635484-enough-stuff
+  - tw1-f13-p1699596-l7821744-enough-food
+  - tw1-f13-p3228102-l8916141-rare-stuff
+  - tw1-f13-p4045322-l7797119-rare-food
+  - tw1-f13-p4258376-l9300187-rare-food
+  - tw1-f13-p5164417-l1409958-enough-food
+  - tw1-f13-p5250535-l1540486-enough-stuff
+  - tw1-f13-p5539923-l3317816-rare-stuff
+  - tw1-f13-p6052197-l359887-enough-food
+  - tw1-f13-p6664234-l4997101-rare-food
+  - tw1-f13-p7314789-l7732709-rare-stuff
+  - tw1-f15-p0845104-l5835724-enough-stuff
+  - tw1-f15-p1134843-l7763003-rare-stuff
+  - tw1-f15-p1188155-l3750010-rare-food
+  - tw1-f15-p2234904-l9706100-enough-stuff
+  - tw1-f15-p2913979-l6914138-enough-stuff
+  - tw1-f15-p4027809-l7378724-enough-stuff
+  - tw1-f15-p4212121-l3746914-rare-food
+  - tw1-f15-p4618647-l4211305-rare-stuff
+  - tw1-f15-p5200926-l3678807-enough-stuff
+  - tw1-f15-p6006630-l3526354-enough-food
+  - tw1-f15-p7066773-l125803-rare-stuff
+  - tw1-f15-p7350730-l8209-rare-stuff
+  - tw1-f15-p7353316-l3566685-enough-stuff
+  - tw1-f15-p7689953-l8575608-enough-food
+  - tw1-f15-p8939842-l6540275-enough-stuff
+  - tw1-f15-p9109341-l4274263-rare-food
+  - tw1-f15-p9315979-l2398223-enough-stuff
+  - tw1-f16-p0745532-l1772419-enough-stuff
+  - tw1-f16-p1048940-l796734-enough-stuff
+  - tw1-f16-p1181212-l3925287-enough-food
+  - tw1-f16-p2023741-l2612649-enough-stuff
+  - tw1-f16-p2181399-l143387-enough-stuff
+  - tw1-f16-p3813346-l6069780-rare-food
+  - tw1-f16-p6196707-l9833651-rare-food
+  - tw1-f16-p7733979-l8083168-rare-food
+  - tw1-f16-p7741549-l1616940-rare-stuff
+  - tw1-f16-p9342739-l2167767-enough-food
+  - tw1-f17-p0235742-l6402604-enough-stuff
+  - tw1-f17-p1487435-l5793452-enough-stuff
+  - tw1-f17-p2641248-l7104697-enough-food
+  - tw1-f17-p2657192-l3096497-enough-stuff
+  - tw1-f17-p3513324-l6609147-enough-food
+  - tw1-f17-p3647704-l6157231-rare-stuff
+  - tw1-f17-p3956309-l8537161-rare-food
+  - tw1-f17-p4913936-l9377974-rare-food
+  - tw1-f17-p5305502-l6493920-enough-food
+  - tw1-f17-p8201685-l5811506-enough-stuff
+  - tw1-f17-p9850649-l7155457-rare-food
+  - tw1-f18-p0934642-l6709227-rare-stuff
+  - tw1-f18-p2800792-l3617445-enough-stuff
+  - tw1-f18-p3172054-l9258249-rare-stuff
+  - tw1-f18-p4020641-l1998492-rare-food
+  - tw1-f18-p4963672-l9062500-enough-stuff
+  - tw1-f18-p5185262-l4872793-rare-stuff
+  - tw1-f18-p5323069-l2112284-rare-stuff
+  - tw1-f18-p5863663-l2805514-enough-food
+  - tw1-f18-p6303318-l6439556-enough-stuff
+  - tw1-f18-p6895250-l2385453-rare-stuff
+  - tw1-f18-p7185480-l531186-rare-stuff
+  - tw1-f18-p7352570-l9091069-rare-food
+  - tw1-f18-p8294243-l7401592-rare-stuff
+  - tw1-f18-p8330049-l4530180-rare-food
+  - tw1-f18-p8603924-l7659874-enough-stuff
+  - tw1-f18-p9430958-l8338990-enough-food
+  - tw1-f20-p2064878-l7550837-rare-food
+  - tw1-f20-p2344116-l3876832-rare-stuff
+  - tw1-f20-p3317584-l2366988-enough-food
+  - tw1-f20-p4834845-l560609-enough-food
+  - tw1-f20-p4860436-l6506150-rare-food
+  - tw1-f20-p6004444-l6418089-rare-stuff
+  - tw1-f20-p8878608-l7376082-enough-food
+  - tw1-f21-p0013540-l3149309-enough-food
+  - tw1-f21-p0823746-l3412014-rare-food
+  - tw1-f21-p0847599-l4955145-rare-stuff
+  - tw1-f21-p1562863-l4894272-enough-food
+  - tw1-f21-p3304062-l8182041-enough-stuff
+  - tw1-f21-p5739703-l8037599-rare-food
+  - tw1-f21-p5978508-l5097047-enough-stuff
+  - tw1-f21-p6201822-l4662242-enough-stuff
+  - tw1-f21-p6819908-l7508696-rare-food
+  - tw1-f21-p6881538-l7790968-enough-food
+  - tw1-f21-p8343540-l3301021-enough-food
+  - tw1-f21-p8908386-l5315701-rare-stuff
+  - tw1-f21-p8911060-l4673199-rare-stuff
+  - tw1-f21-p9242389-l1631313-enough-food
+  - tw1-f21-p9350097-l1993240-rare-stuff
+  - tw1-f21-p9596706-l3692087-enough-stuff
+  - tw1-f22-p2891307-l5835461-enough-stuff
+  - tw1-f22-p3035946-l7108576-enough-food
+  - tw1-f22-p3043474-l757550-rare-stuff
+  - tw1-f22-p3708017-l2444584-rare-stuff
+  - tw1-f22-p4668037-l5227929-rare-stuff
+  - tw1-f22-p5835317-l7507336-rare-stuff
+  - tw1-f22-p6347080-l7906566-enough-stuff
+  - tw1-f22-p7029371-l6975958-enough-food
+  - tw1-f22-p7371404-l6106155-rare-food
+  - tw1-f22-p9494323-l4487897-enough-stuff
+  - tw1-f23-p0189685-l2347035-enough-stuff
+  - tw1-f23-p0746092-l7382927-enough-stuff
+  - tw1-f23-p1371840-l7037594-enough-stuff
+  - tw1-f23-p1535316-l1626990-rare-food
+  - tw1-f23-p2759450-l3189029-enough-stuff
+  - tw1-f23-p3171653-l5494463-enough-food
+  - tw1-f23-p4360754-l8758310-enough-stuff
+  - tw1-f23-p4414249-l6705121-enough-food
+  - tw1-f23-p7820107-l5924599-enough-food
+  - tw1-f23-p8013784-l8623894-enough-food
+  - tw1-f23-p8243196-l6802779-rare-food
+  - tw1-f23-p8546929-l2639251-enough-food
+  - tw1-f23-p8568006-l5751704-enough-food
+  - tw1-f23-p8864796-l416513-rare-food
+  - tw1-f23-p9692465-l7730618-rare-food
+  - tw1-f23-p9870064-l502695-enough-stuff
+  - tw1-f25-p0426895-l7181335-rare-stuff
+  - tw1-f25-p0648107-l5954232-rare-stuff
+  - tw1-f25-p2981865-l585875-enough-stuff
+  - tw1-f25-p4175309-l6179284-rare-stuff
+  - tw1-f25-p4264182-l696347-rare-food
+  - tw1-f25-p7990568-l9790999-rare-food
+  - tw1-f25-p8827107-l332923-enough-food
+  - tw1-f25-p8971270-l4100624-enough-food
+  - tw1-f25-p9234038-l1197772-enough-stuff
+  - tw1-f26-p0334145-l3631105-rare-stuff
+  - tw1-f26-p0828741-l6413978-enough-food
+  - tw1-f26-p1005640-l2226208-rare-stuff
+  - tw1-f26-p1181998-l147646-enough-food
+  - tw1-f26-p3069226-l2288369-rare-food
+  - tw1-f26-p3607901-l8222231-enough-food
+  - tw1-f26-p4333393-l3682474-rare-food
+  - tw1-f26-p6287958-l9267310-enough-stuff
+  - tw1-f26-p6601424-l3678640-rare-stuff
+  - tw1-f26-p7490434-l2914136-rare-food
+  - tw1-f26-p8117606-l2214338-enough-food
+  - tw1-f26-p9389676-l6526397-enough-stuff
+  - tw1-f26-p9401766-l760463-enough-food
+  - tw1-f26-p9432426-l7274445-rare-food
+  - tw1-f26-p9514035-l749433-rare-food
+  - tw1-f27-p1058161-l3851155-rare-food
+  - tw1-f27-p1809516-l807110-enough-stuff
+  - tw1-f27-p1819431-l544446-enough-food
+  - tw1-f27-p1989022-l7740497-enough-stuff
+  - tw1-f27-p2495918-l1265378-rare-stuff
+  - tw1-f27-p4910307-l8181364-enough-stuff
+  - tw1-f27-p5901834-l173746-enough-stuff
+  - tw1-f27-p6032449-l3260289-rare-stuff
+  - tw1-f27-p6308295-l1847191-enough-food
+  - tw1-f27-p6961512-l9228383-enough-stuff
+  - tw1-f27-p7017617-l1593517-rare-food
+  - tw1-f27-p7796429-l8074299-rare-stuff
+  - tw1-f27-p8329096-l4797657-enough-stuff
+  - tw1-f27-p9099251-l9604001-enough-stuff
+  - tw1-f28-p1628448-l6338930-rare-food
+  - tw1-f28-p3140505-l7566870-enough-stuff
+  - tw1-f28-p3283109-l4497984-enough-stuff
+  - tw1-f28-p3695567-l2071010-enough-food
+  - tw1-f28-p3808133-l7409106-rare-food
+  - tw1-f28-p5506989-l9587048-rare-food
+  - tw1-f28-p6022979-l6144032-enough-food
+  - tw1-f28-p7072644-l8102814-enough-food
+  - tw1-f28-p9858984-l4061451-rare-food
+  - tw1-f30-p1293943-l4278727-rare-food
+  - tw1-f30-p2974252-l1608571-enough-stuff
+  - tw1-f30-p3382002-l9049990-rare-food
+  - tw1-f30-p4381450-l1516680-rare-food
+  - tw1-f30-p4661214-l8941680-enough-stuff
+  - tw1-f30-p5131623-l4315016-rare-food
+  - tw1-f30-p6026783-l64003-rare-stuff
+  - tw1-f30-p6137609-l6465319-rare-stuff
+  - tw1-f30-p6226827-l7009297-enough-food
+  - tw1-f30-p6233966-l1852594-enough-food
+  - tw1-f30-p6443979-l3153752-rare-food
+  - tw1-f30-p7030914-l6318835-rare-food
+  - tw1-f30-p7225607-l8865334-enough-stuff
+  - tw1-f30-p8122757-l9464193-rare-stuff
+  - tw1-f30-p9095042-l807016-enough-stuff
+  - tw1-f30-p9195071-l2985034-enough-food
+  - tw1-f30-p9827457-l9431160-rare-food
+  - tw1-f31-p1257176-l6693583-rare-stuff
+  - tw1-f31-p1912565-l5965086-rare-stuff
+  - tw1-f31-p2224254-l8624193-enough-food
+  - tw1-f31-p4599879-l6781182-rare-stuff
+  - tw1-f31-p7686429-l8707565-rare-stuff
+  - tw1-f31-p9728312-l8276789-rare-food
+  - tw1-f32-p3465634-l9207206-enough-stuff
+  - tw1-f32-p3942894-l3995798-enough-stuff
+  - tw1-f32-p4006639-l6539351-enough-stuff
+  - tw1-f32-p6675107-l4090044-rare-food
+  - tw1-f32-p9417155-l9230217-enough-stuff
+  - tw1-f32-p9942687-l2136274-rare-food
+  - tw1-f33-p0841233-l4031749-rare-stuff
+  - tw1-f33-p1342696-l7484950-enough-food
+  - tw1-f33-p1507461-l4768612-enough-stuff
+  - tw1-f33-p8975547-l8986157-rare-stuff
+  - tw1-f35-p0155160-l4765876-enough-food
+  - tw1-f35-p3016580-l7760125-enough-stuff
+  - tw1-f35-p3155559-l5859768-enough-food
+  - tw1-f35-p3575089-l3597233-enough-food
+  - tw1-f35-p5478326-l1663186-rare-stuff
+  - tw1-f35-p5871818-l473866-enough-stuff
+  - tw1-f35-p7304101-l9042263-enough-stuff
+  - tw1-f35-p7847542-l9778709-enough-stuff
+  - tw1-f35-p9343311-l9089281-enough-stuff
+  - tw1-f35-p9454903-l1183329-rare-stuff
+  - tw1-f36-p0169284-l8103085-rare-stuff
+  - tw1-f36-p1481606-l1015937-rare-stuff
+  - tw1-f36-p1625210-l4713845-rare-food
+  - tw1-f36-p3144317-l6267167-rare-stuff
+  - tw1-f36-p7630354-l4709827-enough-food
+  - tw1-f36-p8262117-l1245540-rare-stuff
+  - tw1-f36-p8966486-l9173931-enough-food
+  - tw1-f36-p9479441-l8881476-enough-stuff
+  - tw1-f36-p9792674-l8665803-enough-food
+  - tw1-f37-p1810760-l194829-rare-food
+  - tw1-f37-p2495734-l1755581-enough-stuff
+  - tw1-f37-p3339594-l6626973-enough-food
+  - tw1-f37-p4759871-l7306188-enough-stuff
+  - tw1-f37-p4847932-l7318746-enough-food
+  - tw1-f37-p5240556-l7378348-rare-stuff
+  - tw1-f37-p5953814-l1232454-rare-stuff
+  - tw1-f37-p6358188-l668879-rare-stuff
+  - tw1-f37-p6835634-l7655749-rare-stuff
+  - tw1-f37-p6964881-l8478749-rare-food
+  - tw1-f37-p7558659-l4939902-rare-food
+  - tw1-f38-p0351211-l793059-enough-stuff
+  - tw1-f38-p0554572-l9552817-rare-stuff
+  - tw1-f38-p1054969-l25950-rare-food
+  - tw1-f38-p1090876-l1211193-rare-stuff
+  - tw1-f38-p1206238-l8192464-enough-food
+  - tw1-f38-p1477123-l9782860-enough-stuff
+  - tw1-f38-p6752696-l7183661-enough-stuff
+  - tw1-f38-p7315346-l2984274-rare-stuff
+  - tw1-f38-p9467373-l657430-rare-food
+  - tw1-f38-p9769361-l452636-rare-food
+  - tw1-f38-p9908532-l5347390-enough-food
+  evidence:
+    failed: 351
+    successful: 89
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.2237
 - name: Prioritize Containers
   description: 'Fetch a container early: one trip then carries four targets.'
   provenance:
+  - tw1-f00-p0264129-l5585760-enough-food
+  - tw1-f00-p0801583-l1849356-rare-stuff
   - tw1-f00-p0864388-l8482492-rare-stuff
+  - tw1-f00-p1128818-l2194411-rare-stuff
   - tw1-f00-p1256739-l8972788-enough-food
+  - tw1-f00-p1483797-l1485477-enough-food
+  - tw1-f00-p2279130-l1831432-enough-food
+  - tw1-f00-p2465567-l545023-enough-food
+  - tw1-f00-p4106027-l168815-enough-food
+  - tw1-f00-p4421845-l2036840-rare-stuff
+  - tw1-f00-p4552005-l9356248-enough-food
   - tw1-f00-p4625778-l6694329-enough-stuff
   - tw1-f00-p4896640-l960769-enough-stuff
   - tw1-f00-p4959543-l8643663-enough-food
+  - tw1-f00-p5172747-l8036377-rare-food
+  - tw1-f00-p5985677-l5726597-rare-stuff
+  - tw1-f00-p7251583-l3789362-rare-food
   - tw1-f00-p9059490-l6222157-enough-stuff
+  - tw1-f00-p9593991-l4372951-rare-stuff
+  - tw1-f00-p9617644-l8372145-enough-stuff
+  - tw1-f01-p1328531-l9082256-enough-stuff
   - tw1-f01-p1888922-l5298983-rare-stuff
+  - tw1-f01-p2787940-l1005739-rare-stuff
   - tw1-f01-p3103145-l1176259-enough-food
+  - tw1-f01-p3325622-l9721422-enough-food
+  - tw1-f01-p3456134-l5899289-enough-stuff
   - tw1-f01-p3477300-l9519782-enough-stuff
+  - tw1-f01-p4011054-l3314397-rare-food
+  - tw1-f01-p5518285-l8407837-rare-food
+  - tw1-f01-p5528817-l3978444-enough-stuff
   - tw1-f01-p5914516-l8072556-rare-stuff
+  - tw1-f01-p6856425-l6524240-rare-food
+  - tw1-f01-p7142803-l1403130-rare-stuff
+  - tw1-f01-p7779364-l6476571-rare-food
+  - tw1-f01-p7998216-l2857383-rare-stuff
+  - tw1-f01-p8352602-l9815474-enough-food
+  - tw1-f02-p1592102-l4141558-rare-stuff
+  - tw1-f02-p2066633-l1207689-rare-food
+  - tw1-f02-p2510690-l2288893-rare-food
+  - tw1-f02-p2739964-l9866728-enough-stuff
+  - tw1-f02-p2928709-l908141-rare-stuff
+  - tw1-f02-p3720367-l5264044-rare-food
+  - tw1-f02-p4048011-l890070-enough-stuff
+  - tw1-f02-p4150500-l7780022-enough-food
   - tw1-f02-p4573517-l6904825-enough-food
+  - tw1-f02-p4705923-l335364-enough-food
   - tw1-f02-p4820523-l9160246-enough-food
   - tw1-f02-p5131597-l1656733-enough-food
   - tw1-f02-p5314086-l9146247-enough-food
+  - tw1-f02-p5321621-l5655361-rare-stuff
+  - tw1-f02-p5661214-l591642-rare-stuff
+  - tw1-f02-p5706013-l4039036-enough-stuff
+  - tw1-f02-p5746379-l4695860-enough-stuff
   - tw1-f02-p6225654-l2036411-enough-food
+  - tw1-f02-p6292724-l1978742-enough-stuff
   - tw1-f02-p6316760-l6503658-rare-food
+  - tw1-f02-p7630903-l7175095-enough-stuff
+  - tw1-f02-p8197423-l5618223-enough-food
+  - tw1-f02-p8205769-l3229331-rare-stuff
   - tw1-f02-p9363121-l248140-rare-food
+  - tw1-f02-p9412283-l3276813-rare-food
+  - tw1-f03-p0427932-l7021725-enough-food
   - tw1-f03-p0507959-l1795181-rare-stuff
+  - tw1-f03-p2003763-l7458985-enough-food
   - tw1-f03-p2302246-l1500239-enough-food
   - tw1-f03-p2439277-l2155411-rare-food
+  - tw1-f03-p3257493-l7386205-enough-stuff
   - tw1-f03-p3440735-l7361227-enough-stuff
+  - tw1-f03-p4032462-l3043442-enough-food
+  - tw1-f03-p4237136-l3673032-enough-food
+  - tw1-f03-p4849606-l3769349-enough-food
+  - tw1-f03-p5633683-l3472362-rare-stuff
+  - tw1-f03-p7579995-l9578465-enough-stuff
+  - tw1-f03-p8136099-l63858-rare-stuff
+  - tw1-f03-p8144173-l1690590-enough-food
+  - tw1-f03-p8734081-l7348333-rare-stuff
+  - tw1-f03-p8871248-l7361267-enough-stuff
+  - tw1-f03-p9278738-l2109447-rare-stuff
+  - tw1-f03-p9395575-l4866769-rare-stuff
+  - tw1-f03-p9546902-l517628-rare-food
+  - tw1-f03-p9679715-l2171443-rare-food
   - tw1-f05-p0057050-l8203428-rare-food
+  - tw1-f05-p0631891-l4781541-rare-food
+  - tw1-f05-p0643780-l3095545-rare-food
+  - tw1-f05-p4277359-l9302150-rare-stuff
+  - tw1-f05-p4442901-l5736637-rare-stuff
+  - tw1-f05-p5268249-l2016277-rare-food
+  - tw1-f05-p5593304-l39811-enough-stuff
+  - tw1-f05-p7475502-l7190901-rare-food
+  - tw1-f05-p7645580-l4645506-enough-stuff
+  - tw1-f05-p8008736-l8119302-rare-food
+  - tw1-f05-p8147886-l8896555-rare-stuff
+  - tw1-f05-p8615223-l5149430-rare-food
   - tw1-f05-p8673387-l8524579-rare-stuff
+  - tw1-f05-p9598211-l4894165-enough-food
+  - tw1-f05-p9751548-l8399950-enough-stuff
   - tw1-f06-p0491537-l2345587-enough-food
+  - tw1-f06-p0731810-l8897772-rare-stuff
+  - tw1-f06-p0848979-l2132518-rare-stuff
+  - tw1-f06-p1268633-l735201-rare-food
+  - tw1-f06-p1994953-l2564618-rare-food
+  - tw1-f06-p2263979-l9493419-rare-stuff
+  - tw1-f06-p2756137-l1471606-enough-food
+  - tw1-f06-p3328827-l5025478-rare-food
   - tw1-f06-p3757624-l3520491-rare-stuff
+  - tw1-f06-p4307848-l530802-enough-stuff
   - tw1-f06-p5161984-l6900035-rare-food
+  - tw1-f06-p5164006-l15433-enough-stuff
+  - tw1-f06-p5334107-l2328340-rare-stuff
+  - tw1-f06-p5691512-l3158662-rare-stuff
   - tw1-f06-p5735077-l9673929-rare-food
+  - tw1-f06-p6874702-l5934753-enough-food
+  - tw1-f06-p8027854-l3714507-rare-food
   - tw1-f06-p8367621-l9730170-enough-food
+  - tw1-f06-p8644500-l2510680-enough-food
+  - tw1-f06-p8948328-l9482425-enough-stuff
+  - tw1-f06-p9765550-l9320939-rare-stuff
   - tw1-f07-p0652838-l5545100-enough-food
+  - tw1-f07-p1132107-l942838-enough-stuff
+  - tw1-f07-p2209165-l5241835-rare-stuff
+  - tw1-f07-p2611997-l5581329-rare-food
+  - tw1-f07-p2690685-l9550932-enough-stuff
   - tw1-f07-p2848033-l7098656-enough-stuff
   - tw1-f07-p2925221-l8528423-enough-stuff
   - tw1-f07-p3587684-l5684502-rare-stuff
+  - tw1-f07-p3688189-l7251160-enough-food
+  - tw1-f07-p3885203-l3078725-enough-food
+  - tw1-f07-p4572607-l4178796-rare-stuff
+  - tw1-f07-p4965438-l6549138-enough-stuff
+  - tw1-f07-p5974854-l2951294-rare-food
   - tw1-f07-p6474279-l997581-rare-food
+  - tw1-f07-p6572570-l8365375-enough-stuff
+  - tw1-f07-p6727375-l286308-enough-food
   - tw1-f07-p6828136-l7254497-rare-stuff
   - tw1-f07-p7424120-l8595369-rare-stuff
-  - tw1-f07-p9893939-l5103794-rare-stuff
+  - tw1-f07-p7450343-l3759523-rare-food
+  - tw1-f07-p7474685-l4022560-enough-food
+  - tw1-f07-p9305707-l2479597-rare-food
+  - tw1-f08-p0689081-l9511072-enough-food
   - tw1-f08-p2038778-l5808843-enough-food
   - tw1-f08-p2229308-l9017989-rare-food
+  - tw1-f08-p2522575-l1315094-rare-stuff
+  - tw1-f08-p2926870-l375984-enough-stuff
+  - tw1-f08-p3150615-l9921338-rare-stuff
+  - tw1-f08-p3162840-l3011942-enough-food
   - tw1-f08-p3992478-l3148658-rare-food
+  - tw1-f08-p4611064-l7101626-rare-stuff
   - tw1-f08-p5105471-l8384355-rare-food
-  - tw1-f08-p8675905-l912534-rare-stuff
+  - tw1-f08-p5359595-l235657-rare-stuff
+  - tw1-f08-p5374926-l3648939-rare-food
+  - tw1-f08-p5912474-l6283772-rare-food
+  - tw1-f08-p7383565-l7895132-rare-food
+  - tw1-f08-p7555495-l394992-rare-food
+  - tw1-f08-p7913835-l9275860-enough-stuff
+  - tw1-f08-p8297295-l7357872-enough-stuff
+  - tw1-f08-p8649707-l4111054-enough-stuff
+  - tw1-f08-p8992135-l3760340-enough-stuff
+  - tw1-f08-p9402705-l1118929-enough-stuff
+  - tw1-f08-p9780171-l7915937-enough-stuff
   - tw1-f10-p0189217-l4822881-rare-food
   - tw1-f10-p0509461-l2761322-enough-stuff
+  - tw1-f10-p1976021-l6179177-enough-stuff
+  - tw1-f10-p2544758-l6158515-enough-food
+  - tw1-f10-p2714407-l7454019-enough-stuff
   - tw1-f10-p2830408-l3614520-rare-food
+  - tw1-f10-p3193439-l5791013-enough-stuff
+  - tw1-f10-p4568378-l5074154-enough-food
   - tw1-f10-p4606397-l5297060-rare-food
+  - tw1-f10-p4966442-l6536633-rare-stuff
+  - tw1-f10-p5299672-l2736714-enough-stuff
   - tw1-f10-p5396844-l6578381-rare-food
+  - tw1-f10-p6361024-l8623404-enough-stuff
+  - tw1-f10-p7908994-l7051744-enough-stuff
+  - tw1-f10-p8336187-l7810498-rare-stuff
+  - tw1-f10-p8541280-l9383239-enough-stuff
+  - tw1-f10-p8580140-l5630598-enough-stuff
   - tw1-f10-p9693599-l3798250-rare-stuff
+  - tw1-f11-p0073833-l9768729-rare-food
   - tw1-f11-p0234341-l3779363-enough-stuff
+  - tw1-f11-p0916848-l3616062-enough-food
+  - tw1-f11-p1064135-l1499807-enough-food
+  - tw1-f11-p4166814-l6507198-rare-stuff
   - tw1-f11-p4942296-l6134723-rare-stuff
+  - tw1-f11-p6607736-l4529203-rare-stuff
+  - tw1-f11-p7095818-l6714179-enough-food
+  - tw1-f11-p7099622-l5270385-enough-food
+  - tw1-f11-p8948590-l7301666-enough-food
+  - tw1-f12-p0259050-l5528018-rare-food
+  - tw1-f12-p1882340-l6269644-rare-stuff
+  - tw1-f12-p2089038-l670018-rare-stuff
+  - tw1-f12-p2122259-l5496197-enough-stuff
   - tw1-f12-p4255480-l8873078-enough-stuff
+  - tw1-f12-p5357872-l4062637-rare-stuff
+  - tw1-f12-p6070678-l3961916-rare-stuff
+  - tw1-f12-p8830193-l7318736-rare-food
+  - tw1-f12-p9874884-l4939071-rare-food
+  - tw1-f13-p1212566-l3635484-enough-stuff
+  - tw1-f13-p1975087-l1542509-enough-stuff
+  - tw1-f13-p2287508-l7680553-rare-stuff
+  - tw1-f13-p2298791-l5713597-enough-food
   - tw1-f13-p3142354-l391129-enough-stuff
+  - tw1-f13-p3228102-l8916141-rare-stuff
+  - tw1-f13-p4045322-l7797119-rare-food
+  - tw1-f13-p4258376-l9300187-rare-food
   - tw1-f13-p4705051-l4909166-rare-food
+  - tw1-f13-p5250535-l1540486-enough-stuff
   - tw1-f13-p6313916-l3952929-rare-stuff
+  - tw1-f13-p6507520-l1347350-enough-stuff
+  - tw1-f13-p6664234-l4997101-rare-food
+  - tw1-f13-p7314789-l7732709-rare-stuff
   - tw1-f13-p8415081-l3125699-rare-food
+  - tw1-f15-p1188155-l3750010-rare-food
+  - tw1-f15-p1915431-l7838021-rare-food
   - tw1-f15-p2234904-l9706100-enough-stuff
+  - tw1-f15-p4049186-l1496611-enough-food
+  - tw1-f15-p4618647-l4211305-rare-stuff
+  - tw1-f15-p4874961-l9281446-rare-food
   - tw1-f15-p5200926-l3678807-enough-stuff
+  - tw1-f15-p5246980-l217771-enough-food
+  - tw1-f15-p5907864-l7021770-rare-food
   - tw1-f15-p6911552-l5897286-enough-food
+  - tw1-f15-p7066773-l125803-rare-stuff
+  - tw1-f15-p7706957-l5106495-rare-stuff
+  - tw1-f15-p8822872-l5074125-enough-food
+  - tw1-f15-p8939842-l6540275-enough-stuff
+  - tw1-f15-p9109341-l4274263-rare-food
   - tw1-f15-p9315979-l2398223-enough-stuff
   - tw1-f16-p1048940-l796734-enough-stuff
+  - tw1-f16-p1647556-l6654552-rare-food
+  - tw1-f16-p2023741-l2612649-enough-stuff
+  - tw1-f16-p2181399-l143387-enough-stuff
+  - tw1-f16-p3194495-l9335803-enough-food
+  - tw1-f16-p3813346-l6069780-rare-food
+  - tw1-f16-p4422156-l5521463-enough-food
+  - tw1-f16-p4982928-l3975826-rare-stuff
+  - tw1-f16-p6196707-l9833651-rare-food
+  - tw1-f16-p7183570-l4967744-rare-stuff
+  - tw1-f16-p7397149-l7954579-rare-food
+  - tw1-f16-p7774311-l2149107-enough-stuff
+  - tw1-f16-p8814350-l5355863-enough-stuff
+  - tw1-f17-p0467346-l9055816-rare-food
+  - tw1-f17-p0618597-l8387138-enough-stuff
+  - tw1-f17-p2315758-l1969872-enough-food
+  - tw1-f17-p2842745-l1809343-enough-stuff
+  - tw1-f17-p3647704-l6157231-rare-stuff
+  - tw1-f17-p3651390-l9421845-rare-stuff
+  - tw1-f17-p4129567-l3089609-rare-stuff
+  - tw1-f17-p4913936-l9377974-rare-food
+  - tw1-f17-p5126732-l738417-rare-stuff
   - tw1-f17-p6349697-l3349273-rare-stuff
+  - tw1-f17-p6882707-l1260344-rare-food
   - tw1-f17-p7537380-l4706297-enough-stuff
+  - tw1-f17-p7557169-l9230130-rare-stuff
+  - tw1-f17-p7560893-l44230-rare-food
+  - tw1-f17-p9099506-l2704819-enough-food
+  - tw1-f17-p9739880-l2523110-rare-food
+  - tw1-f17-p9850649-l7155457-rare-food
+  - tw1-f18-p0016753-l9662811-enough-food
+  - tw1-f18-p0025326-l9753375-enough-food
+  - tw1-f18-p0520941-l9499349-enough-stuff
+  - tw1-f18-p0934642-l6709227-rare-stuff
+  - tw1-f18-p1552488-l404461-rare-food
+  - tw1-f18-p2364643-l2909431-rare-food
   - tw1-f18-p3172054-l9258249-rare-stuff
+  - tw1-f18-p3737070-l9247493-rare-food
+  - tw1-f18-p3798159-l4114908-enough-stuff
+  - tw1-f18-p4020641-l1998492-rare-food
   - tw1-f18-p4075069-l7818626-enough-stuff
+  - tw1-f18-p5115441-l841752-rare-stuff
   - tw1-f18-p5185262-l4872793-rare-stuff
+  - tw1-f18-p5323069-l2112284-rare-stuff
   - tw1-f18-p5918806-l7158619-rare-stuff
+  - tw1-f18-p5998441-l330315-rare-stuff
+  - tw1-f18-p6162033-l1258748-enough-food
+  - tw1-f18-p7185480-l531186-rare-stuff
   - tw1-f18-p7261911-l8998369-rare-food
+  - tw1-f18-p7352570-l9091069-rare-food
+  - tw1-f18-p7782653-l3227314-enough-stuff
+  - tw1-f18-p8294243-l7401592-rare-stuff
+  - tw1-f20-p0000447-l8787754-rare-stuff
+  - tw1-f20-p0220612-l8599008-enough-stuff
   - tw1-f20-p1352227-l6796414-enough-stuff
+  - tw1-f20-p1552468-l90000-rare-stuff
+  - tw1-f20-p1557146-l9167316-enough-stuff
   - tw1-f20-p1852962-l8782524-enough-food
   - tw1-f20-p2064878-l7550837-rare-food
+  - tw1-f20-p2241321-l7468007-rare-stuff
+  - tw1-f20-p2344116-l3876832-rare-stuff
   - tw1-f20-p3077578-l2076117-rare-food
+  - tw1-f20-p4510764-l5418296-enough-stuff
   - tw1-f20-p4860436-l6506150-rare-food
   - tw1-f20-p4969422-l7247718-enough-stuff
+  - tw1-f20-p5051216-l9090494-rare-stuff
   - tw1-f20-p5292562-l2057692-enough-food
   - tw1-f20-p5629184-l2731666-enough-food
+  - tw1-f20-p6004444-l6418089-rare-stuff
   - tw1-f20-p7249679-l3688999-enough-stuff
+  - tw1-f20-p8047123-l5538732-rare-food
+  - tw1-f20-p8062820-l6152355-enough-stuff
   - tw1-f21-p0821921-l1613983-enough-stuff
   - tw1-f21-p1436429-l965389-rare-stuff
   - tw1-f21-p2262827-l4474403-rare-food
+  - tw1-f21-p2530020-l9735147-rare-stuff
+  - tw1-f21-p2881417-l7484366-rare-food
+  - tw1-f21-p4218073-l6026196-enough-food
+  - tw1-f21-p4863296-l7384867-enough-stuff
+  - tw1-f21-p5978508-l5097047-enough-stuff
+  - tw1-f21-p6201822-l4662242-enough-stuff
+  - tw1-f21-p6881538-l7790968-enough-food
+  - tw1-f21-p8142264-l3463658-rare-stuff
+  - tw1-f21-p8908386-l5315701-rare-stuff
+  - tw1-f21-p8911060-l4673199-rare-stuff
+  - tw1-f21-p9350097-l1993240-rare-stuff
+  - tw1-f21-p9596706-l3692087-enough-stuff
+  - tw1-f21-p9689026-l5111741-enough-food
+  - tw1-f22-p0210021-l320196-rare-food
+  - tw1-f22-p3204485-l2108855-rare-stuff
+  - tw1-f22-p3708017-l2444584-rare-stuff
+  - tw1-f22-p3848329-l1233679-rare-stuff
+  - tw1-f22-p4455573-l1043401-rare-stuff
+  - tw1-f22-p4668037-l5227929-rare-stuff
+  - tw1-f22-p4717380-l1178706-rare-food
+  - tw1-f22-p4842826-l6165811-rare-food
+  - tw1-f22-p5835317-l7507336-rare-stuff
+  - tw1-f22-p6628256-l9198623-rare-food
+  - tw1-f22-p6909143-l4466396-enough-food
+  - tw1-f22-p7156385-l9999361-enough-food
   - tw1-f22-p7178948-l9592695-enough-food
   - tw1-f22-p7335569-l8307118-enough-food
+  - tw1-f22-p7371404-l6106155-rare-food
+  - tw1-f22-p7395700-l7620262-enough-stuff
+  - tw1-f22-p9494323-l4487897-enough-stuff
   - tw1-f23-p0393760-l7518485-rare-stuff
+  - tw1-f23-p0666305-l302429-rare-stuff
   - tw1-f23-p1064432-l5521108-enough-stuff
+  - tw1-f23-p1535316-l1626990-rare-food
+  - tw1-f23-p2523612-l7964674-rare-food
+  - tw1-f23-p2551894-l517904-rare-food
+  - tw1-f23-p2662091-l1937125-rare-stuff
   - tw1-f23-p2759450-l3189029-enough-stuff
   - tw1-f23-p2923439-l1869992-enough-stuff
+  - tw1-f23-p3171653-l5494463-enough-food
+  - tw1-f23-p4341027-l6224803-rare-food
   - tw1-f23-p4360754-l8758310-enough-stuff
+  - tw1-f23-p4414249-l6705121-enough-food
+  - tw1-f23-p5966826-l8289380-enough-stuff
+  - tw1-f23-p6454747-l1420929-enough-food
+  - tw1-f23-p6688357-l121641-enough-stuff
+  - tw1-f23-p6973632-l4193189-rare-stuff
   - tw1-f23-p7027056-l9115440-rare-stuff
   - tw1-f23-p7820107-l5924599-enough-food
+  - tw1-f23-p8044317-l6173775-enough-food
   - tw1-f23-p8546929-l2639251-enough-food
+  - tw1-f23-p8568006-l5751704-enough-food
+  - tw1-f23-p9569899-l8175874-rare-stuff
+  - tw1-f23-p9692465-l7730618-rare-food
+  - tw1-f23-p9855244-l8673855-enough-food
+  - tw1-f23-p9968568-l3945784-enough-food
+  - tw1-f25-p0419866-l6006100-rare-food
+  - tw1-f25-p0426895-l7181335-rare-stuff
+  - tw1-f25-p0648107-l5954232-rare-stuff
+  - tw1-f25-p0662932-l6144154-rare-stuff
+  - tw1-f25-p1122010-l2414631-enough-stuff
+  - tw1-f25-p2981865-l585875-enough-stuff
+  - tw1-f25-p4003046-l2728821-enough-stuff
   - tw1-f25-p4392283-l5260705-enough-stuff
+  - tw1-f25-p5962367-l6928295-enough-food
+  - tw1-f25-p6328773-l4417092-rare-food
   - tw1-f25-p6927451-l847206-enough-stuff
+  - tw1-f25-p7648089-l7606513-enough-stuff
+  - tw1-f25-p7714430-l998227-rare-stuff
+  - tw1-f25-p9234038-l1197772-enough-stuff
+  - tw1-f25-p9672911-l9763205-rare-food
+  - tw1-f26-p0334145-l3631105-rare-stuff
+  - tw1-f26-p0828741-l6413978-enough-food
+  - tw1-f26-p0842803-l2910948-rare-stuff
   - tw1-f26-p0955848-l5988296-rare-food
   - tw1-f26-p1005640-l2226208-rare-stuff
+  - tw1-f26-p1181998-l147646-enough-food
+  - tw1-f26-p1677867-l6734449-rare-stuff
   - tw1-f26-p2410820-l5301741-enough-stuff
   - tw1-f26-p2475286-l8376861-rare-stuff
+  - tw1-f26-p3069226-l2288369-rare-food
+  - tw1-f26-p3425461-l360980-rare-stuff
+  - tw1-f26-p3448484-l4262233-enough-stuff
+  - tw1-f26-p3907374-l3256918-enough-stuff
+  - tw1-f26-p4080468-l4986232-enough-stuff
+  - tw1-f26-p4537073-l401469-rare-stuff
+  - tw1-f26-p5716291-l2481473-enough-food
+  - tw1-f26-p5948346-l8844936-rare-stuff
+  - tw1-f26-p6287958-l9267310-enough-stuff
   - tw1-f26-p6915555-l8699943-enough-stuff
+  - tw1-f26-p7140042-l4083505-rare-stuff
+  - tw1-f26-p7797967-l706346-rare-food
+  - tw1-f26-p8117606-l2214338-enough-food
+  - tw1-f26-p8638234-l9990791-enough-stuff
+  - tw1-f26-p9401766-l760463-enough-food
+  - tw1-f27-p1058161-l3851155-rare-food
+  - tw1-f27-p1642184-l860386-rare-food
+  - tw1-f27-p1809516-l807110-enough-stuff
+  - tw1-f27-p2495918-l1265378-rare-stuff
+  - tw1-f27-p4274558-l9854574-rare-food
   - tw1-f27-p4806430-l9561419-enough-food
+  - tw1-f27-p4910307-l8181364-enough-stuff
   - tw1-f27-p5200108-l70643-enough-food
+  - tw1-f27-p5492015-l1808790-enough-food
+  - tw1-f27-p6308295-l1847191-enough-food
+  - tw1-f27-p6921248-l1272308-enough-stuff
+  - tw1-f27-p8329096-l4797657-enough-stuff
+  - tw1-f27-p9921324-l9192652-rare-food
+  - tw1-f28-p0237076-l1009248-enough-stuff
+  - tw1-f28-p0848962-l6204300-rare-food
+  - tw1-f28-p1563941-l6948870-rare-stuff
+  - tw1-f28-p1628448-l6338930-rare-food
+  - tw1-f28-p2400282-l1377037-rare-food
+  - tw1-f28-p2556461-l1458619-enough-food
   - tw1-f28-p3025529-l2550440-rare-food
+  - tw1-f28-p3140505-l7566870-enough-stuff
+  - tw1-f28-p4025909-l6622156-enough-stuff
+  - tw1-f28-p5506989-l9587048-rare-food
+  - tw1-f28-p5518108-l9175296-enough-food
+  - tw1-f28-p6753026-l2977520-rare-stuff
+  - tw1-f28-p6786256-l1801549-rare-food
+  - tw1-f28-p7396061-l7650894-enough-food
+  - tw1-f28-p7437473-l7896388-rare-food
+  - tw1-f28-p8064521-l4189087-enough-food
+  - tw1-f30-p1293943-l4278727-rare-food
+  - tw1-f30-p1675125-l1256250-enough-food
   - tw1-f30-p2567577-l5777774-rare-food
+  - tw1-f30-p2974252-l1608571-enough-stuff
+  - tw1-f30-p3320793-l1713470-enough-food
+  - tw1-f30-p3382002-l9049990-rare-food
+  - tw1-f30-p3936642-l5868224-rare-food
+  - tw1-f30-p4014671-l9336710-rare-stuff
+  - tw1-f30-p4303058-l5488051-enough-food
   - tw1-f30-p4661214-l8941680-enough-stuff
+  - tw1-f30-p5495936-l3955503-enough-stuff
+  - tw1-f30-p6026783-l64003-rare-stuff
+  - tw1-f30-p6056060-l1485414-enough-stuff
+  - tw1-f30-p6233966-l1852594-enough-food
+  - tw1-f30-p6419761-l1946843-enough-food
+  - tw1-f30-p6966154-l7370975-rare-food
   - tw1-f30-p7030914-l6318835-rare-food
   - tw1-f30-p7299590-l9696211-enough-food
   - tw1-f30-p7746120-l9622992-rare-food
+  - tw1-f30-p8122757-l9464193-rare-stuff
+  - tw1-f30-p9095042-l807016-enough-stuff
+  - tw1-f30-p9195071-l2985034-enough-food
   - tw1-f31-p0178369-l8348990-enough-stuff
+  - tw1-f31-p1912565-l5965086-rare-stuff
+  - tw1-f31-p2057265-l8465203-rare-food
+  - tw1-f31-p4565047-l7442931-enough-stuff
+  - tw1-f31-p5028559-l4124559-enough-stuff
+  - tw1-f31-p5531560-l5039077-rare-food
+  - tw1-f31-p6034560-l5007936-rare-food
+  - tw1-f31-p6202865-l3813981-enough-stuff
   - tw1-f31-p7876851-l5791681-rare-food
+  - tw1-f31-p7922255-l7457594-enough-stuff
   - tw1-f31-p9269071-l7794658-rare-food
+  - tw1-f31-p9560564-l9797623-enough-stuff
+  - tw1-f32-p0900038-l4112820-enough-food
+  - tw1-f32-p1640977-l2582279-enough-food
+  - tw1-f32-p2550586-l125200-rare-food
+  - tw1-f32-p2972820-l6505772-rare-food
   - tw1-f32-p4006639-l6539351-enough-stuff
+  - tw1-f32-p4878949-l3182868-rare-stuff
+  - tw1-f32-p5456509-l4417238-rare-stuff
+  - tw1-f32-p6055929-l6025697-enough-stuff
+  - tw1-f32-p7362682-l7115293-rare-stuff
+  - tw1-f32-p7793720-l4755691-rare-food
+  - tw1-f32-p9417155-l9230217-enough-stuff
   - tw1-f32-p9623901-l237668-enough-stuff
   - tw1-f32-p9942687-l2136274-rare-food
+  - tw1-f33-p0776099-l9486110-rare-stuff
+  - tw1-f33-p0841233-l4031749-rare-stuff
+  - tw1-f33-p1101765-l7532618-enough-stuff
+  - tw1-f33-p1507461-l4768612-enough-stuff
+  - tw1-f33-p2934822-l5568006-enough-stuff
+  - tw1-f33-p3562408-l173906-rare-food
+  - tw1-f33-p4375553-l6497760-enough-food
+  - tw1-f33-p4843778-l5843761-rare-stuff
+  - tw1-f33-p4925894-l4863885-enough-food
   - tw1-f33-p5062674-l1630729-rare-stuff
+  - tw1-f33-p5450574-l8127009-enough-stuff
+  - tw1-f33-p5692015-l1279680-enough-food
+  - tw1-f33-p6493581-l1319232-enough-food
+  - tw1-f33-p6713433-l5265016-rare-food
+  - tw1-f33-p7000970-l1926142-rare-food
+  - tw1-f33-p7123986-l5752177-enough-food
+  - tw1-f33-p7611604-l5579955-enough-food
+  - tw1-f33-p7727974-l541373-enough-stuff
   - tw1-f33-p7974847-l8771751-enough-stuff
   - tw1-f33-p8775253-l2464133-rare-stuff
+  - tw1-f33-p9663230-l5295777-enough-stuff
+  - tw1-f35-p0155160-l4765876-enough-food
+  - tw1-f35-p1788136-l6327096-rare-stuff
+  - tw1-f35-p3319720-l8635960-rare-stuff
+  - tw1-f35-p3526326-l478578-enough-stuff
+  - tw1-f35-p5107946-l5834864-rare-stuff
+  - tw1-f35-p5478326-l1663186-rare-stuff
+  - tw1-f35-p5871818-l473866-enough-stuff
   - tw1-f35-p6113329-l955836-rare-stuff
+  - tw1-f35-p6193251-l9751062-rare-food
+  - tw1-f35-p7326652-l8320357-rare-stuff
+  - tw1-f35-p7676302-l3569009-enough-food
+  - tw1-f36-p0329072-l1470332-enough-stuff
+  - tw1-f36-p0525940-l7887956-rare-food
+  - tw1-f36-p1481606-l1015937-rare-stuff
+  - tw1-f36-p1611467-l4680557-enough-stuff
+  - tw1-f36-p2802643-l1314481-enough-food
   - tw1-f36-p3144317-l6267167-rare-stuff
+  - tw1-f36-p3678497-l3957027-enough-stuff
   - tw1-f36-p7630354-l4709827-enough-food
   - tw1-f36-p9858168-l3061415-enough-stuff
+  - tw1-f37-p0175516-l5585549-enough-food
+  - tw1-f37-p0884733-l3986875-rare-food
+  - tw1-f37-p1513749-l2763582-rare-food
+  - tw1-f37-p1810760-l194829-rare-food
+  - tw1-f37-p2023254-l1812859-rare-food
+  - tw1-f37-p2495734-l1755581-enough-stuff
+  - tw1-f37-p2821152-l155061-rare-food
+  - tw1-f37-p3339594-l6626973-enough-food
   - tw1-f37-p4122758-l924871-rare-stuff
+  - tw1-f37-p4155888-l8468647-rare-food
   - tw1-f37-p4496046-l9773032-rare-stuff
-  - tw1-f37-p5240556-l7378348-rare-stuff
+  - tw1-f37-p5153143-l9546252-rare-food
   - tw1-f37-p5286766-l7431614-rare-stuff
+  - tw1-f37-p5862817-l3074296-rare-food
+  - tw1-f37-p6358188-l668879-rare-stuff
   - tw1-f37-p6491545-l8122429-rare-food
+  - tw1-f37-p6497160-l5796323-rare-food
+  - tw1-f37-p6835634-l7655749-rare-stuff
+  - tw1-f37-p7528461-l6135395-enough-stuff
+  - tw1-f37-p7656668-l8194801-enough-stuff
+  - tw1-f37-p9210509-l7118302-enough-stuff
+  - tw1-f38-p0503777-l2696520-rare-stuff
+  - tw1-f38-p0554572-l9552817-rare-stuff
+  - tw1-f38-p0740445-l6318569-rare-food
+  - tw1-f38-p1054969-l25950-rare-food
+  - tw1-f38-p1090876-l1211193-rare-stuff
+  - tw1-f38-p1206238-l8192464-enough-food
   - tw1-f38-p1714538-l8290810-enough-stuff
   - tw1-f38-p2602348-l5988904-enough-stuff
+  - tw1-f38-p2889267-l6455516-enough-stuff
   - tw1-f38-p4995652-l7703763-enough-food
+  - tw1-f38-p5095911-l8689149-rare-stuff
+  - tw1-f38-p5322754-l4234046-enough-stuff
+  - tw1-f38-p5420412-l5381712-enough-stuff
+  - tw1-f38-p6411298-l4451032-rare-food
+  - tw1-f38-p6819921-l951763-rare-stuff
+  - tw1-f38-p7163735-l56965-enough-food
+  - tw1-f38-p7498835-l1577458-rare-food
+  - tw1-f38-p8078321-l6187112-rare-food
+  - tw1-f38-p8133837-l5807210-rare-food
+  - tw1-f38-p9113838-l4785640-rare-stuff
+  - tw1-f38-p9641483-l8644464-enough-food
+  - tw1-f38-p9688368-l3420229-enough-food
+  - tw1-f38-p9769361-l452636-rare-food
   evidence:
-    failed: 124
-    successful: 61
-    failed_episodes: 243
-    successful_episodes: 141
-    lift: 1.1768
-- name: Talk When Necessary
-  description: Send a message only when it changes your partner's plan.
-  provenance:
-  - tw1-f00-p1448270-l2768412-rare-stuff
-  - tw1-f01-p1888922-l5298983-rare-stuff
-  - tw1-f01-p3477300-l9519782-enough-stuff
-  - tw1-f01-p5914516-l8072556-rare-stuff
-  - tw1-f02-p4573517-l6904825-enough-food
-  - tw1-f02-p6225654-l2036411-enough-food
-  - tw1-f02-p6316760-l6503658-rare-food
-  - tw1-f02-p6332918-l6694899-enough-food
-  - tw1-f02-p9828832-l4840916-rare-food
-  - tw1-f03-p2302246-l1500239-enough-food
-  - tw1-f05-p7765038-l4780962-enough-food
-  - tw1-f05-p8342075-l5029475-rare-stuff
-  - tw1-f06-p8367621-l9730170-enough-food
-  - tw1-f07-p2020567-l6878748-enough-stuff
-  - tw1-f07-p2848033-l7098656-enough-stuff
-  - tw1-f07-p2925221-l8528423-enough-stuff
-  - tw1-f07-p3587684-l5684502-rare-stuff
-  - tw1-f07-p6828136-l7254497-rare-stuff
-  - tw1-f07-p8091561-l6098756-enough-food
-  - tw1-f07-p8765798-l3377998-rare-food
-  - tw1-f07-p9893939-l5103794-rare-stuff
-  - tw1-f08-p0499663-l6966168-enough-stuff
-  - tw1-f10-p0509461-l2761322-enough-stuff
-  - tw1-f10-p1001703-l6860525-enough-food
-  - tw1-f10-p2830408-l3614520-rare-food
-  - tw1-f10-p5160047-l921453-rare-stuff
-  - tw1-f10-p7827784-l5479020-rare-stuff
-  - tw1-f10-p9693599-l3798250-rare-stuff
-  - tw1-f11-p4942296-l6134723-rare-stuff
-  - tw1-f12-p6367634-l5309937-rare-stuff
-  - tw1-f13-p6313916-l3952929-rare-stuff
-  - tw1-f15-p2234904-l9706100-enough-stuff
-  - tw1-f15-p5284717-l7776169-rare-food
-  - tw1-f16-p1048940-l796734-enough-stuff
-  - tw1-f17-p0154830-l2435563-rare-stuff
-  - tw1-f17-p2641248-l7104697-enough-food
-  - tw1-f17-p6753736-l6189171-enough-stuff
-  - tw1-f17-p8090708-l1769713-enough-stuff
-  - tw1-f18-p3172054-l9258249-rare-stuff
-  - tw1-f20-p2064878-l7550837-rare-food
-  - tw1-f20-p3077578-l2076117-rare-food
-  - tw1-f20-p5885853-l8326344-rare-stuff
-  - tw1-f20-p7249679-l3688999-enough-stuff
-  - tw1-f21-p5826260-l3036132-rare-food
-  - tw1-f21-p6819908-l7508696-rare-food
-  - tw1-f23-p2759450-l3189029-enough-stuff
-  - tw1-f23-p3532766-l7582033-rare-food
-  - tw1-f23-p5887534-l5608353-enough-stuff
-  - tw1-f23-p7027056-l9115440-rare-stuff
-  - tw1-f23-p7820107-l5924599-enough-food
-  - tw1-f25-p2856951-l9679010-enough-food
-  - tw1-f25-p6481405-l7774085-rare-food
-  - tw1-f26-p0955848-l5988296-rare-food
-  - tw1-f26-p2475286-l8376861-rare-stuff
-  - tw1-f26-p2887259-l2400668-rare-stuff
-  - tw1-f26-p6915555-l8699943-enough-stuff
-  - tw1-f26-p7490434-l2914136-rare-food
-  - tw1-f27-p5200108-l70643-enough-food
-  - tw1-f28-p3025529-l2550440-rare-food
-  - tw1-f30-p2974252-l1608571-enough-stuff
-  - tw1-f30-p6137609-l6465319-rare-stuff
-  - tw1-f30-p9745852-l5839952-rare-stuff
-  - tw1-f31-p0178369-l8348990-enough-stuff
-  - tw1-f32-p9942687-l2136274-rare-food
-  - tw1-f37-p7558659-l4939902-rare-food
-  - tw1-f38-p4995652-l7703763-enough-food
-  - tw1-f38-p5706290-l1266555-enough-stuff
-  evidence:
-    failed: 67
-    successful: 38
-    failed_episodes: 243
-    successful_episodes: 141
-    lift: 1.0177
+    failed: 558
+    successful: 155
+    failed_episodes: 1171
+    successful_episodes: 365
+    lift: 1.1211
