@@ -1,3 +1,5 @@
+import json
+
 import pytest
 
 from jaxworld import types as T
@@ -49,12 +51,10 @@ def test_overrides_parse_types_and_reject_bad_values():
 
 # --- costs as traced values --------------------------------------------------------------------------
 
-import json  # noqa: E402
-
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxworld import economy, episodes, generator, rollout  # noqa: E402
+from jaxworld import cli, economy, episodes, generator, rollout  # noqa: E402
 
 
 def test_params_are_a_pytree_of_their_costs_with_a_static_rest():
@@ -110,19 +110,17 @@ def test_the_economy_grid_reports_every_world(tmp_path):
 def test_economy_grid_sweeps_costs_and_refuses_bad_grids(tmp_path, capsys):
     """`jaxworld economy --grid`: the sweep above from the command line. Beside it in this file, with its
     batch shape, so that it runs on the programs the sweep above compiled (max_frames is a traced cost)."""
-    from jaxworld import cli as jaxworld_cli
-
     out = tmp_path / "grid.json"
-    assert jaxworld_cli.main(["economy", "--split", "tdw24-test", "--episodes", "4", "--batch-size", "4",
-                              "--grid", "move_frames=9,17", "--json", str(out), "max_frames=200"]) == 0
+    assert cli.main(["economy", "--split", "tdw24-test", "--episodes", "4", "--batch-size", "4",
+                     "--grid", "move_frames=9,17", "--json", str(out), "max_frames=200"]) == 0
     printed = capsys.readouterr().out
     assert "2 worlds" in printed and "| move_frames | heuristic | oracle |" in printed
     data = json.loads(out.read_text())
     assert [w["costs"] for w in data["worlds"]] == [{"move_frames": 9}, {"move_frames": 17}]
     assert data["params"]["max_frames"] == 200
-    assert jaxworld_cli.main(["economy", "--episodes", "2", "--grid", "move_frames=fast"]) == 2
+    assert cli.main(["economy", "--episodes", "2", "--grid", "move_frames=fast"]) == 2
     assert "--grid 'move_frames=fast': expected FIELD=INT,INT" in capsys.readouterr().err
-    assert jaxworld_cli.main(["economy", "--episodes", "2", "--grid", "num_agents=2,3"]) == 2
+    assert cli.main(["economy", "--episodes", "2", "--grid", "num_agents=2,3"]) == 2
     assert "'num_agents' is not a cost; allowed: max_frames" in capsys.readouterr().err
 
 
